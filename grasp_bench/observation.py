@@ -1,0 +1,42 @@
+"""What a policy sees: one camera frame. Plain data, no simulator imports."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics of a depth camera (pixels); the image is ``width`` x ``height``."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @property
+    def K(self) -> np.ndarray:
+        """The 3 x 3 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One frame as a policy receives it.
+
+    depth: H x W float32, metres along the camera z axis, 0 = no return.
+    rgb: H x W x 3 uint8.
+    intrinsics: the camera's pinhole model.
+    T_world_camera: 4 x 4, maps camera-frame (OpenCV) points into the world frame (z up, table at z = 0).
+    privileged: ground truth for oracle policies only (segmentation, object poses); empty for others.
+    """
+
+    depth: np.ndarray
+    rgb: np.ndarray
+    intrinsics: CameraIntrinsics
+    T_world_camera: np.ndarray
+    privileged: dict = field(default_factory=dict)

@@ -1,0 +1,1 @@
+"""Object sets (data package)."""

@@ -1,0 +1,1 @@
+"""FR3 + Franka Hand description (data package)."""
