@@ -1,0 +1,194 @@
+"""`grasp-bench`: the command line. The only place that prints or chooses exit codes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from grasp_bench.errors import GraspBenchError
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
+
+
+def _seeds(text: list[str]) -> tuple[int, ...]:
+    """Seeds as "0 1 2", "0,1,2" or a range "0-4"."""
+    seeds: list[int] = []
+    for chunk in text:
+        for part in chunk.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            try:
+                if "-" in part[1:]:
+                    lo, hi = part.split("-", 1)
+                    seeds.extend(range(int(lo), int(hi) + 1))
+                else:
+                    seeds.append(int(part))
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"seeds are whole numbers >= 0 (e.g. 0 1 2 or 0-4), got {part!r}")
+    if not seeds or any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError("seeds are whole numbers >= 0 (e.g. 0 1 2 or 0-4)")
+    return tuple(dict.fromkeys(seeds))
+
+
+def _policy_args(pairs: list[str]) -> dict[str, str]:
+    options = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise argparse.ArgumentTypeError(f"--policy-arg takes KEY=VALUE, got {pair!r}")
+        key, value = pair.split("=", 1)
+        options[key.strip()] = value.strip()
+    return options
+
+
+# -- commands --------------------------------------------------------------------------------------
+def cmd_scene(args) -> int:
+    import numpy as np
+
+    from grasp_bench.scene.preview import write_scene_files
+
+    out = write_scene_files(args.suite, args.scene, args.seed, args.noise, args.camera, Path(args.out))
+    print(f"wrote {', '.join(sorted(p.name for p in out))} to {args.out}")
+    return EXIT_OK
+
+
+def cmd_list(args) -> int:
+    from grasp_bench.policies.registry import available_policies
+    from grasp_bench.scene.object_set import list_object_sets, load_object_set
+    from grasp_bench.scene.suites import SUITES
+
+    print("suites:")
+    for name, suite in sorted(SUITES.items()):
+        print(f"  {name:12s} {suite.description}")
+    print("  pile         random piles of any object set (ClutterClear-Pile-v0)")
+    print("policies:")
+    for name, target in sorted(available_policies().items()):
+        print(f"  {name:12s} {target}")
+    print("object sets:")
+    for name in list_object_sets():
+        s = load_object_set(name)
+        print(f"  {name:12s} {len(s.objects)} objects, sha256 {s.content_hash[:12]}")
+    return EXIT_OK
+
+
+def cmd_evaluate(args) -> int:
+    from tqdm import tqdm
+
+    from grasp_bench.policies.registry import make_policy
+    from grasp_bench.protocol.runner import RunConfig, render_markdown, run_suite
+
+    options = _policy_args(args.policy_arg)
+    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    if checkpoint is not None and not checkpoint.is_file():
+        raise GraspBenchError(f"checkpoint {checkpoint} does not exist")
+    policy = make_policy(args.policy, options, checkpoint=checkpoint)
+    config = RunConfig(
+        policy=args.policy, suite=args.suite, seeds=args.seeds,
+        scenes=tuple(args.scenes) if args.scenes is not None else None,
+        noise=args.noise, camera=args.camera, executor_mode=args.executor, backend=args.backend,
+        policy_options=options, checkpoint=str(checkpoint) if checkpoint else None,
+        pile_size=args.pile_size, object_set=args.object_set,
+    )
+    bar = tqdm(desc=f"{args.policy} on {args.suite}", unit="attempt", disable=args.quiet or not sys.stderr.isatty())
+    successes = [0]
+
+    def on_attempt(row: dict) -> None:
+        successes[0] += row["outcome"] == "success"
+        bar.update(1)
+        bar.set_postfix_str(f"scene {row['scene']} seed {row['seed']}: {row['outcome']}, {successes[0]} ok")
+
+    try:
+        summary = run_suite(policy, config, Path(args.out), resume=args.resume, overwrite=args.overwrite, on_attempt=on_attempt)
+    finally:
+        bar.close()
+    print(render_markdown([(args.policy, summary)]))
+    print(f"results in {args.out}/ (episodes.jsonl, summary.json, summary.md)")
+    return EXIT_OK
+
+
+def cmd_show(args) -> int:
+    from grasp_bench.protocol.runner import load_summary, render_markdown
+
+    columns = []
+    for path in args.results:
+        summary = load_summary(Path(path))
+        label = summary["config"]["policy"]
+        columns.append((label if all(label != c[0] for c in columns) else f"{label} ({path})", summary))
+    if args.json:
+        print(json.dumps({label: s["metrics"] for label, s in columns}, indent=2))
+    else:
+        print(render_markdown(columns))
+    return EXIT_OK
+
+
+# -- parser ----------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="grasp-bench", description=__doc__.splitlines()[0].split(": ", 1)[1])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress of the library")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("scene", help="build one scene and write what the camera sees (spec, depth, RGB, preview)")
+    p.add_argument("--suite", default="delicate")
+    p.add_argument("--scene", type=int, default=0, help="scene index in the suite (0-based)")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed (0 = the canonical layout)")
+    p.add_argument("--noise", default="fast", help="sensor noise tier: ideal, fast")
+    p.add_argument("--camera", default="d435_848x480", help="d435_848x480 or graspnet_1280x720")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("evaluate", help="run a policy on a suite and write episodes.jsonl, summary.json, summary.md")
+    p.add_argument("--policy", required=True)
+    p.add_argument("--policy-arg", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--checkpoint")
+    p.add_argument("--suite", default="delicate", help="delicate, or pile")
+    p.add_argument("--scenes", type=int, nargs="+", help="scene indices (default: all)")
+    p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4")
+    p.add_argument("--noise", default="fast")
+    p.add_argument("--camera", default="d435_848x480")
+    p.add_argument("--executor", default="arm", help="arm (FR3) or floating (free Franka Hand)")
+    p.add_argument("--backend", default="pybullet")
+    p.add_argument("--object-set", default="delicate", help="object set for --suite pile")
+    p.add_argument("--pile-size", type=int, default=6)
+    p.add_argument("--out", required=True)
+    p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("list", help="suites, policies and object sets")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("show", help="print the table of one or more result folders side by side")
+    p.add_argument("results", nargs="+")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_show)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "seeds", None) is not None and args.command == "evaluate":
+        try:
+            args.seeds = _seeds(args.seeds)
+        except argparse.ArgumentTypeError as exc:
+            parser.error(str(exc))
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except argparse.ArgumentTypeError as exc:
+        print(f"grasp-bench: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except GraspBenchError as exc:
+        print(f"grasp-bench: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("grasp-bench: interrupted; rows written so far are kept (rerun with --resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""`ClutterClear-*-v0`: clear a cluttered table, one executed grasp per step.
+
+An episode is one scene: reset drops the objects (seeded) and returns the first camera frame; each
+step executes one grasp with the FR3 and returns the next frame. The episode terminates when the table
+is clear and is truncated after two consecutive failures (the FineGrasp protocol) or the attempt cap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from grasp_bench.errors import ConfigError, GraspBenchError
+from grasp_bench.grasp import GRASP_ARRAY_LEN, GraspSet
+from grasp_bench.observation import Observation
+from grasp_bench.outcome import AttemptResult, Outcome
+
+BACKENDS = ("pybullet",)
+MAX_GRASPS_IN_ACTION = 256
+"""Rows of the fixed-size action Box (for spaces tooling); step also accepts any N x 17 array or GraspSet."""
+MAX_CONSECUTIVE_FAILURES = 2
+"""The FineGrasp real-robot protocol: a scene ends when two grasps fail in a row."""
+
+
+@dataclass(frozen=True)
+class PolicyFailure:
+    """An action that records a failed attempt without moving the robot: what the runner sends when a
+    policy raised, so the failure is counted with its reason and the episode goes on."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class EpisodeCounts:
+    """Running tallies of an episode (all JSON-able ints)."""
+
+    attempts: int = 0
+    successes: int = 0
+    consecutive_failures: int = 0
+    objects_initial: int = 0
+    objects_remaining: int = 0
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class ClutterClearEnv(gym.Env):
+    """A table of small objects, an FR3 with a Franka Hand, and a D435-like camera.
+
+    Keyword arguments (all recorded in the env spec):
+      suite: "delicate" (5 fixed scenes; pick with ``reset(options={"scene": k})``) or "pile"
+        (random piles of ``pile_size`` objects of ``object_set``).
+      object_set: object set name or folder (piles only; the delicate suite uses its own).
+      pile_size: objects per random pile.
+      backend: physics backend ("pybullet").
+      noise: sensor noise tier ("ideal", "fast").
+      camera: intrinsics preset ("d435_848x480", "graspnet_1280x720").
+      executor_mode: "arm" (FR3 by IK) or "floating" (a free Franka Hand).
+      max_attempts: attempt cap per episode (default: 2 x objects + 2).
+    Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4}.
+    Action: a GraspSet, or an N x 17 array of GraspNet-1B rows in the camera frame.
+    Privileged ground truth (segmentation, object poses and meshes) is kept out of the observation:
+    read it with ``env.unwrapped.privileged_state()`` (oracle policies only).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        suite: str = "delicate",
+        object_set: str = "delicate",
+        pile_size: int = 6,
+        backend: str = "pybullet",
+        noise: str = "fast",
+        camera: str = "d435_848x480",
+        executor_mode: str = "arm",
+        max_attempts: int | None = None,
+        render_mode: str | None = None,
+    ):
+        from grasp_bench.robot.description import load_fr3
+        from grasp_bench.robot.executor import ExecutorConfig
+        from grasp_bench.scene.suites import get_suite
+        from grasp_bench.sensors.camera import D435Camera
+        from grasp_bench.sensors.intrinsics import sensor_model_preset
+        from grasp_bench.sensors.noise import check_tier
+
+        if backend not in BACKENDS:
+            raise ConfigError(
+                f"unknown backend {backend!r}; available: {', '.join(BACKENDS)} (the SAPIEN backend is not built yet)"
+            )
+        if suite != "pile":
+            self._suite = get_suite(suite)
+        else:
+            self._suite = None
+        check_tier(noise)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be None or one of {self.metadata['render_modes']}")
+        if max_attempts is not None and (not isinstance(max_attempts, int) or max_attempts < 1):
+            raise ConfigError(f"max_attempts must be a positive int or None, got {max_attempts!r}")
+        self.suite_name = suite
+        self.object_set_ref = object_set
+        self.pile_size = pile_size
+        self.backend = backend
+        self.noise = noise
+        self.render_mode = render_mode
+        self.max_attempts = max_attempts
+        self.executor_config = ExecutorConfig(mode=executor_mode)
+        self.robot_description = load_fr3()
+        sensor = sensor_model_preset(camera)
+        self.camera = D435Camera(sensor_model=sensor, noise_tier=noise)
+        h, w = sensor.intrinsics.height, sensor.intrinsics.width
+        self.observation_space = gym.spaces.Dict(
+            {
+                "depth": gym.spaces.Box(0.0, np.inf, (h, w), np.float32),
+                "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
+                "K": gym.spaces.Box(0.0, np.inf, (3, 3), np.float64),
+                "T_world_camera": gym.spaces.Box(-np.inf, np.inf, (4, 4), np.float64),
+            }
+        )
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (MAX_GRASPS_IN_ACTION, GRASP_ARRAY_LEN), np.float64)
+        self._world = None
+        self._robot = None
+        self._executor = None
+        self._kinematics = None
+        self._frame = None
+        self._counts = EpisodeCounts()
+        self._scene_spec = None
+        self._sensor_rng: np.random.Generator | None = None
+
+    # -- episode set-up ----------------------------------------------------------------------------
+    def _scene_spec_for(self, seed: int, options: dict) -> Any:
+        from grasp_bench.scene.clutter import random_pile_spec
+
+        known = {"scene", "pile_size"}
+        unknown = set(options) - known
+        if unknown:
+            raise ConfigError(f"unknown reset options {sorted(unknown)}; known: {sorted(known)}")
+        if self._suite is not None:
+            scene = options.get("scene", seed % len(self._suite.scenes))
+            return self._suite.scene_spec(int(scene), seed)
+        size = int(options.get("pile_size", self.pile_size))
+        return random_pile_spec(self.object_set_ref, size, seed)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        from grasp_bench.robot.executor import ArmExecutor
+        from grasp_bench.robot.kinematics import FR3Kinematics
+        from grasp_bench.scene.clutter import settle_scene
+        from grasp_bench.scene.object_set import load_object_set
+        from grasp_bench.sim.pybullet_robot import PyBulletRobot
+        from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
+
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
+        spec = self._scene_spec_for(episode_seed, dict(options or {}))
+        object_set = load_object_set(spec.object_set)
+        settled = settle_scene(spec, object_set=object_set)
+        self.close()
+        self._world = PyBulletWorld()
+        populate(self._world, settled, object_set)
+        self._robot = PyBulletRobot(self._world, self.robot_description)
+        if self._kinematics is None:
+            self._kinematics = FR3Kinematics(self.robot_description)
+        self._executor = ArmExecutor(self._world, self._robot, self.executor_config, self._kinematics)
+        self._scene_spec = spec
+        # One generator per consumer, derived from the episode seed (sensor here; the policy gets its own).
+        sensor_seq, self._executor_seq = np.random.SeedSequence([episode_seed, 0x5EED]).spawn(2)
+        self._sensor_rng = np.random.default_rng(sensor_seq)
+        self._attempt_seed = int(self._executor_seq.generate_state(1)[0])
+        n = len(settled.indices)
+        self._counts = EpisodeCounts(objects_initial=n, objects_remaining=n)
+        self._capture()
+        info = {"scene": spec.to_dict(), "rejected_objects": list(settled.rejected), **self._counts.to_dict()}
+        return self._observation(), info
+
+    # -- helpers -----------------------------------------------------------------------------------
+    def _capture(self) -> None:
+        self._frame = self.camera.capture(self._world.mesh_instances(), self._sensor_rng)
+
+    def _observation(self) -> dict:
+        f = self._frame
+        return {
+            "depth": f.depth,
+            "rgb": f.rgb,
+            "K": f.intrinsics.K,
+            "T_world_camera": np.array(f.T_world_camera, dtype=np.float64),
+        }
+
+    def observation_dataclass(self, privileged: bool = False) -> Observation:
+        """The current frame as an Observation (with ground truth in ``privileged`` if asked)."""
+        f = self._frame
+        return Observation(
+            depth=f.depth, rgb=f.rgb, intrinsics=f.intrinsics,
+            T_world_camera=np.array(f.T_world_camera, dtype=np.float64),
+            privileged=self.privileged_state() if privileged else {},
+        )
+
+    def privileged_state(self) -> dict:
+        """Ground truth for oracles: segmentation (H x W, 0 table, i + 1 object i, -1 none), object
+        names, world poses and visual mesh paths, keyed by scene index."""
+        w = self._world
+        return {
+            "segmentation": self._frame.segmentation,
+            "object_names": {i: w.object_spec(i).name for i in w.object_indices},
+            "object_poses": w.object_poses(),
+            "object_meshes": {i: str(w.object_spec(i).visual_mesh) for i in w.object_indices},
+        }
+
+    @property
+    def scene_spec(self):
+        return self._scene_spec
+
+    @property
+    def counts(self) -> EpisodeCounts:
+        return self._counts
+
+    def _cap(self) -> int:
+        return self.max_attempts if self.max_attempts is not None else 2 * self._counts.objects_initial + 2
+
+    # -- the step ----------------------------------------------------------------------------------
+    def step(self, action):
+        if self._world is None:
+            raise ConfigError("call reset() before step()")
+        result = self._attempt(action)
+        c = self._counts
+        success = result.outcome.is_success
+        remaining = len(self._world.object_indices)
+        c = EpisodeCounts(
+            attempts=c.attempts + 1,
+            successes=c.successes + int(success),
+            consecutive_failures=0 if success else c.consecutive_failures + 1,
+            objects_initial=c.objects_initial,
+            objects_remaining=remaining,
+        )
+        self._counts = c
+        terminated = remaining == 0
+        truncated = not terminated and (c.consecutive_failures >= MAX_CONSECUTIVE_FAILURES or c.attempts >= self._cap())
+        if not terminated:
+            self._capture()
+        info = {"attempt": result.to_dict(), **c.to_dict()}
+        return self._observation(), float(success), terminated, truncated, info
+
+    def _attempt(self, action) -> AttemptResult:
+        if isinstance(action, PolicyFailure):
+            return AttemptResult(Outcome.POLICY_ERROR, detail=action.reason)
+        try:
+            grasps = action if isinstance(action, GraspSet) else GraspSet(np.asarray(action, dtype=np.float64))
+            grasps.validate()
+        except (GraspBenchError, ValueError, TypeError) as exc:
+            return AttemptResult(Outcome.POLICY_ERROR, detail=f"invalid action: {exc}")
+        seed = self._attempt_seed + self._counts.attempts
+        return self._executor.execute(grasps, self._frame.T_world_camera, seed=seed)
+
+    def render(self):
+        if self.render_mode == "rgb_array" and self._frame is not None:
+            return self._frame.rgb.copy()
+        return None
+
+    def close(self) -> None:
+        if self._world is not None:
+            self._world.close()
+            self._world = None

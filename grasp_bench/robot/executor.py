@@ -1,0 +1,325 @@
+"""The grasp executor: from a ranked GraspSet in the camera frame to one physically judged attempt.
+
+Steps (one attempt):
+1. grasps -> world frame -> Franka TCP targets (GraspNet gripper frame x = approach, y = closing);
+2. drop grasps whose fingertips would end below the table (small shifts back along the approach are
+   allowed: the clamp that keeps 1-2 cm tall objects graspable) and, in arm mode, grasps the FR3
+   cannot reach at the pre-grasp and the grasp (batched IK, FR3 limits);
+3. execute the best remaining grasp: pre-grasp 10 cm back along the approach, straight-line approach,
+   force-capped close, lift, hold; the arm and fingers are simulated bodies that can push objects;
+4. judge on the objects themselves (never on finger width): lifted above a threshold, off the table,
+   touching both fingers through the hold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from grasp_bench.errors import ConfigError
+from grasp_bench.grasp import GraspSet
+from grasp_bench.outcome import AttemptResult, Outcome
+from grasp_bench.robot.kinematics import FR3Kinematics
+
+# GraspNet gripper frame (x approach, y closing, z height) -> Franka TCP frame (z approach, y finger
+# motion, x = y cross z). Columns are the TCP axes written in the grasp frame.
+R_GRASP_TCP = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+# The same grasp with the hand turned half a turn about the approach: the fingers are symmetric.
+R_FLIP = np.diag([-1.0, -1.0, 1.0])
+
+MODES = ("arm", "floating")
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """How grasps are filtered and executed. Lengths in metres, times in seconds, forces in newtons."""
+
+    mode: str = "arm"
+    """"arm": the FR3 moves by IK; "floating": a free Franka Hand (as VGN/GIGA), no reachability."""
+    pregrasp_distance_m: float = 0.10
+    """Stand-off of the pre-grasp, back along the approach axis."""
+    approach_speed_mps: float = 0.25
+    lift_height_m: float = 0.12
+    lift_speed_mps: float = 0.25
+    hold_time_s: float = 0.5
+    close_time_s: float = 0.6
+    grip_force_n: float = 20.0
+    """Force cap per finger. The real hand applies 30-70 N; 10-40 N is stable for 5-100 g objects in
+    PyBullet (robot_sim.md §3.2), 20 N held 7/7 test objects with box pads."""
+    open_margin_m: float = 0.02
+    """The hand opens to the grasp's width plus this margin (capped at the 80 mm stroke) before approach."""
+    table_clearance_m: float = 0.001
+    """The fingertips must stay this far above the table top."""
+    max_clearance_shift_m: float = 0.02
+    """Largest shift back along the approach used to lift fingertips clear of the table; a grasp that
+    needs more is dropped as reaching into the table."""
+    lift_success_m: float = 0.06
+    """An object counts as lifted when it rose at least this much and touches no table."""
+    collision_force_n: float = 15.0
+    """A contact force on the robot above this before closing is a collision (Franka's default
+    Cartesian collision thresholds are 20-25 N)."""
+    max_candidates: int = 24
+    """How many of the top-ranked grasps are checked for feasibility (the best feasible one runs)."""
+    settle_after_s: float = 1.0
+    """Longest time objects get to come to rest after an attempt."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"executor mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("pregrasp_distance_m", "lift_height_m", "grip_force_n", "approach_speed_mps",
+                     "lift_speed_mps", "close_time_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"ExecutorConfig.{name} must be positive, got {getattr(self, name)!r}")
+        if self.lift_success_m >= self.lift_height_m:
+            raise ConfigError("lift_success_m must be smaller than lift_height_m")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A feasible grasp: its rank in the policy's set and the TCP poses to visit (world frame)."""
+
+    rank: int
+    width_m: float
+    T_world_tcp: np.ndarray
+    T_world_pregrasp: np.ndarray
+    q_grasp: np.ndarray | None
+    q_pregrasp: np.ndarray | None
+
+
+def grasps_to_tcp(grasps_world: GraspSet, fingertip_below_tcp_m: float) -> np.ndarray:
+    """TCP poses (N x 4 x 4, world) that put the fingertips at ``t + depth * approach``."""
+    T = np.tile(np.eye(4), (len(grasps_world), 1, 1))
+    R = grasps_world.rotations
+    T[:, :3, :3] = R @ R_GRASP_TCP
+    approach = R[:, :, 0]
+    T[:, :3, 3] = grasps_world.translations + (grasps_world.depths - fingertip_below_tcp_m)[:, None] * approach
+    return T
+
+
+def fingertip_points(T_world_tcp: np.ndarray, width_m: np.ndarray, fingertip_below_tcp_m: float,
+                     pad_half_x_m: float = 0.00875) -> np.ndarray:
+    """The 8 pad-tip corners (N x 8 x 3, world) of an open hand: the lowest points a grasp reaches.
+
+    Pad tips lie ``fingertip_below_tcp_m`` along the approach (TCP z), at +-width/2 along TCP y, and
+    span +-8.75 mm along TCP x (franka_description pad box, 17.5 mm)."""
+    n = T_world_tcp.shape[0]
+    corners = []
+    for sy in (-1.0, 1.0):
+        for dy in (0.0, 0.0152):  # inner face and outer face of the 15.2 mm pad
+            for sx in (-1.0, 1.0):
+                corners.append((sx * pad_half_x_m, sy, dy, fingertip_below_tcp_m))
+    pts = np.zeros((n, len(corners), 3))
+    for k, (x, sy, dy, z) in enumerate(corners):
+        local = np.stack([np.full(n, x), sy * (0.5 * width_m + dy), np.full(n, z)], axis=1)
+        pts[:, k] = np.einsum("nij,nj->ni", T_world_tcp[:, :3, :3], local) + T_world_tcp[:, :3, 3]
+    return pts
+
+
+class GraspFilter:
+    """Turns a ranked camera-frame GraspSet into feasible candidates (table clearance, then IK)."""
+
+    def __init__(self, config: ExecutorConfig, kinematics: FR3Kinematics | None, T_world_base: np.ndarray):
+        self.config = config
+        self.kinematics = kinematics
+        self.T_world_base = np.asarray(T_world_base, dtype=float)
+        self.T_base_world = np.linalg.inv(self.T_world_base)
+
+    def candidates(self, grasps: GraspSet, T_world_camera: np.ndarray, fingertip_below_tcp_m: float,
+                   max_width_m: float, seed: int = 0) -> list[Candidate]:
+        """Feasible candidates in rank order (best first)."""
+        cfg = self.config
+        ranked = np.argsort(-grasps.scores, kind="stable")[: cfg.max_candidates]
+        if ranked.size == 0:
+            return []
+        world = grasps[ranked].transformed(T_world_camera)
+        T_tcp = grasps_to_tcp(world, fingertip_below_tcp_m)
+        widths = np.clip(world.widths + cfg.open_margin_m, 0.0, max_width_m)
+        approach = T_tcp[:, :3, 2]
+        # Table clearance: shift back along the approach until the lowest pad corner clears the table.
+        low = fingertip_points(T_tcp, widths, fingertip_below_tcp_m)[:, :, 2].min(axis=1)
+        deficit = np.maximum(0.0, cfg.table_clearance_m - low)
+        rise_per_m = -approach[:, 2]  # moving back along the approach raises the hand by this per metre
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift = np.where(deficit > 0, deficit / rise_per_m, 0.0)
+        ok = (deficit == 0) | ((rise_per_m > 0.2) & (shift <= cfg.max_clearance_shift_m))
+        T_tcp[:, :3, 3] -= np.where(ok, shift, 0.0)[:, None] * approach
+        T_pre = T_tcp.copy()
+        T_pre[:, :3, 3] -= cfg.pregrasp_distance_m * approach
+        keep = np.flatnonzero(ok)
+        if keep.size == 0:
+            return []
+        if self.kinematics is None:  # floating hand: anything above the table is reachable
+            return [Candidate(int(ranked[i]), float(widths[i]), T_tcp[i], T_pre[i], None, None) for i in keep]
+        # Both hand orientations (the fingers are symmetric), grasp and pre-grasp, in one IK batch.
+        variants = []
+        for i in keep:
+            for flip in (np.eye(3), R_FLIP):
+                Tg, Tp = T_tcp[i].copy(), T_pre[i].copy()
+                Tg[:3, :3] = Tg[:3, :3] @ flip
+                Tp[:3, :3] = Tp[:3, :3] @ flip
+                variants.append((i, Tg, Tp))
+        targets = np.stack([self.T_base_world @ v[1] for v in variants] + [self.T_base_world @ v[2] for v in variants])
+        ik = self.kinematics.ik(targets, seed=seed)
+        m = len(variants)
+        out: list[Candidate] = []
+        done: set[int] = set()
+        for k, (i, Tg, Tp) in enumerate(variants):
+            if i in done or not (ik.success[k] and ik.success[m + k]):
+                continue
+            done.add(i)
+            out.append(Candidate(int(ranked[i]), float(widths[i]), Tg, Tp, ik.q[k], ik.q[m + k]))
+        out.sort(key=lambda c: list(ranked).index(c.rank))
+        return out
+
+
+class ArmExecutor:
+    """Executes grasps with the simulated FR3 (arm mode) in a world that holds the robot."""
+
+    def __init__(self, world, robot, config: ExecutorConfig | None = None,
+                 kinematics: FR3Kinematics | None = None):
+        self.world = world
+        self.robot = robot
+        self.config = config or ExecutorConfig()
+        self.kinematics = kinematics or FR3Kinematics(robot.description)
+        self.filter = GraspFilter(self.config, self.kinematics, robot.T_world_base)
+        self.dt = world.physics.time_step_s
+
+    # -- motion helpers ----------------------------------------------------------------------------
+    def _line_waypoints(self, T_from: np.ndarray, T_to: np.ndarray, q_from: np.ndarray, n: int) -> np.ndarray | None:
+        """Joint waypoints (n x 7) along the straight TCP line T_from -> T_to (one batched IK, seeded at
+        ``q_from`` so every waypoint stays on the same arm branch); None if any is unreachable."""
+        s = np.arange(1, n + 1) / n
+        T = np.tile(T_to, (n, 1, 1))
+        T[:, :3, 3] = T_from[:3, 3] + s[:, None] * (T_to[:3, 3] - T_from[:3, 3])
+        result = self.kinematics.ik(self.filter.T_base_world @ T, q_seed=q_from)
+        if not result.success.all():
+            return None
+        return result.q
+
+    def _robot_in_contact(self, force_limit: float | None) -> bool:
+        """True if the robot touches the table, or any object with more than ``force_limit`` N."""
+        if self.robot.contacts_with(self.world.table_id):
+            return True
+        if force_limit is None:
+            return False
+        for index in self.world.object_indices:
+            if any(f > force_limit for _, f in self.robot.contacts_with(self.world.object_body(index))):
+                return True
+        return False
+
+    def _follow(self, waypoints: np.ndarray, duration_s: float, watch_collisions: bool) -> bool:
+        """Track joint waypoints, interpolated per step, over ``duration_s``; False on a collision."""
+        q_start = self.robot.arm_q()
+        path = np.vstack([q_start, waypoints])
+        steps = max(1, int(round(duration_s / self.dt)))
+        s = np.linspace(0.0, len(path) - 1, steps + 1)[1:]
+        for k, sk in enumerate(s):
+            i = min(int(np.floor(sk)), len(path) - 2)
+            target = path[i] + (sk - i) * (path[i + 1] - path[i])
+            self.robot.command_arm(target)
+            self.world.step()
+            if watch_collisions and k % 4 == 3 and self._robot_in_contact(self.config.collision_force_n):
+                return False
+        # let the arm catch up with the last waypoint
+        self.robot.command_arm(path[-1])
+        self.world.step(int(round(0.1 / self.dt)))
+        return True
+
+    def _between_fingers(self) -> set[int]:
+        """Scene indices of objects touching both fingers."""
+        left, right = self.robot.finger_link_ids
+        held = set()
+        for index in self.world.object_indices:
+            links = {link for link, _ in self.robot.contacts_with(self.world.object_body(index))}
+            if left in links and right in links:
+                held.add(index)
+        return held
+
+    def _lifted(self, z_before: dict[int, float]) -> set[int]:
+        on_table = self.world.objects_touching_table()
+        return {
+            i for i in self.world.object_indices
+            if i not in on_table and self.world.object_pose(i)[2, 3] - z_before[i] >= self.config.lift_success_m
+        }
+
+    # -- one attempt -------------------------------------------------------------------------------
+    def execute(self, grasps: GraspSet, T_world_camera: np.ndarray, seed: int = 0) -> AttemptResult:
+        """Run the best feasible grasp of ``grasps`` (camera frame) and judge it; see the module doc."""
+        cfg = self.config
+        desc = self.robot.description
+        n = len(grasps)
+        if n == 0:
+            return AttemptResult(Outcome.NO_GRASP, detail="the policy proposed no grasp")
+        candidates = self.filter.candidates(
+            grasps, T_world_camera, desc.fingertip_below_tcp_m, 2 * desc.finger_max_m, seed=seed
+        )
+        base = dict(n_proposed=n, n_feasible=len(candidates))
+        if not candidates:
+            return AttemptResult(Outcome.UNREACHABLE, detail="no examined grasp clears the table and is reachable", **base)
+        c = candidates[0]
+        base.update(grasp_rank=c.rank, grasp_width_m=c.width_m)
+        z_before = {i: float(self.world.object_pose(i)[2, 3]) for i in self.world.object_indices}
+
+        # Pre-grasp: the hand is placed there directly (the move from home happens high above the
+        # clutter and is not what the benchmark measures); touching anything there is a collision.
+        self.robot.reset_arm(c.q_pregrasp)
+        self.robot.reset_fingers(c.width_m)
+        self.world.client.performCollisionDetection()
+        if self._robot_in_contact(force_limit=0.0):
+            return self._finish(AttemptResult(Outcome.COLLISION, detail="the hand touches the scene at the pre-grasp", **base), z_before)
+
+        n_wp = 8
+        approach = self._line_waypoints(c.T_world_pregrasp, c.T_world_tcp, c.q_pregrasp, n_wp)
+        if approach is None:
+            return self._finish(AttemptResult(Outcome.UNREACHABLE, detail="the straight approach leaves the FR3's reach", **base), z_before)
+        duration = cfg.pregrasp_distance_m / cfg.approach_speed_mps
+        if not self._follow(approach, duration, watch_collisions=True):
+            return self._finish(AttemptResult(Outcome.COLLISION, detail="contact above the force limit, or with the table, during the approach", **base), z_before)
+
+        self.robot.command_fingers(0.0, cfg.grip_force_n)
+        self.robot.command_arm(approach[-1])
+        self.world.step(int(round(cfg.close_time_s / self.dt)))
+        held = self._between_fingers()
+        if not held:
+            return self._finish(AttemptResult(Outcome.EMPTY_CLOSE, detail="no object between both pads after closing", **base), z_before)
+        target = min(held, key=lambda i: -z_before[i])  # the topmost held object if several
+
+        T_lift = self.robot.tcp_pose()
+        T_up = T_lift.copy()
+        T_up[2, 3] += cfg.lift_height_m
+        lift = self._line_waypoints(T_lift, T_up, self.robot.arm_q(), n_wp)
+        if lift is None:
+            return self._finish(AttemptResult(Outcome.UNREACHABLE, detail="the lift leaves the FR3's reach", **base), z_before)
+        self._follow(lift, cfg.lift_height_m / cfg.lift_speed_mps, watch_collisions=False)
+        lifted = self._lifted(z_before)
+        name = lambda i: self.world.object_spec(i).name  # noqa: E731
+        if len(lifted) >= 2:
+            return self._finish(AttemptResult(Outcome.DOUBLE, object_index=target, object_name=name(target),
+                                              detail=f"objects {sorted(lifted)} came off the table", **base), z_before)
+        held_lifted = lifted & self._between_fingers()
+        if not held_lifted:
+            return self._finish(AttemptResult(Outcome.SLIPPED, object_index=target, object_name=name(target),
+                                              detail="the object stayed behind during the lift", **base), z_before)
+        obj = next(iter(held_lifted))
+        self.world.step(int(round(cfg.hold_time_s / self.dt)))
+        if obj not in (self._lifted(z_before) & self._between_fingers()):
+            return self._finish(AttemptResult(Outcome.DROPPED, object_index=obj, object_name=name(obj),
+                                              detail="the object left the fingers during the hold", **base), z_before)
+        return self._finish(AttemptResult(Outcome.SUCCESS, object_index=obj, object_name=name(obj), **base), z_before)
+
+    def _finish(self, result: AttemptResult, z_before: dict[int, float]) -> AttemptResult:
+        """Remove whatever left the table, send the arm home, let the rest settle."""
+        removed = tuple(sorted(self._lifted(z_before))) if z_before else ()
+        for index in removed:
+            self.world.remove_object(index)
+        self.robot.reset_arm(np.asarray(self.robot.description.ready_q))
+        self.robot.reset_fingers(2 * self.robot.description.finger_max_m)
+        if self.world.object_indices:
+            steps, limit = 0, int(round(self.config.settle_after_s / self.dt))
+            while steps < limit:
+                self.world.step(12)
+                steps += 12
+                if self.world.all_at_rest():
+                    break
+        return replace(result, removed=removed)

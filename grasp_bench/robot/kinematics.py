@@ -1,0 +1,259 @@
+"""FR3 forward and inverse kinematics of the TCP, batched, with pytorch-kinematics on the CPU.
+
+Poses are 4x4 homogeneous matrices ``T_base_tcp`` (TCP frame in the robot base frame ``fr3_link0``):
+TCP z = approach direction, y = finger motion. Joint vectors follow ``RobotDescription.arm_joints``.
+
+IK is pytorch-kinematics' damped least squares (``PseudoInverseIK``), projected onto the FR3 joint
+limits at every step. It starts from the seed configuration (by default the ready pose); targets it
+does not solve are retried from uniformly sampled restarts drawn from a ``torch.Generator`` seeded by
+``seed``, so the same targets, seed configuration and seed give the same answer, and the global torch
+RNG is neither read nor changed. A solution counts as a success only if it meets both tolerances *and*
+lies inside the FR3 joint limits.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+import pytorch_kinematics as pk
+import torch
+
+from grasp_bench.errors import ConfigError, RobotDescriptionError
+from grasp_bench.robot.description import RobotDescription
+
+__all__ = ["FR3Kinematics", "IKResult"]
+
+# (random restarts, max iterations, stop a target once all its restarts stall) per round. Round 0 runs
+# from the seed configuration alone; later rounds only for the targets still unsolved. Tuned on 256
+# top-down targets in front of the robot and 512 random reachable poses (robots/fr3/README.md, "IK"):
+# the seed alone solves nearly all top-down targets; the restarts catch poses whose solution lies
+# across a joint limit from the seed. Stall-stopping the restarts lost 2% of the random poses (the
+# projected steps crawl along a limit), so those rounds run to their iteration cap.
+_ROUNDS = ((0, 40, True), (7, 60, False), (32, 120, False))
+# The solver runs to these tolerances (m, rad), far below any caller's, and stops early once a restart
+# gets there or stops improving: it would otherwise return the first iterate inside the caller's
+# tolerance, usually right at its edge (0.3 mm, 0.5 deg), and a grasp wants the pose itself.
+_SOLVER_TOL = (1e-6, 1e-5)
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """A batch of IK answers, one row per target."""
+
+    q: np.ndarray
+    """(B, 7) joint angles (rad), inside the FR3 limits; for a failed target the closest attempt."""
+    success: np.ndarray
+    """(B,) bool: position and rotation tolerances met and ``q`` within the joint limits."""
+    pos_error_m: np.ndarray
+    """(B,) distance between the reached and the target TCP position (m)."""
+    rot_error_rad: np.ndarray
+    """(B,) angle of the rotation between the reached and the target TCP orientation (rad)."""
+
+
+def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
+    return default if text is None else tuple(float(v) for v in text.split())
+
+
+def _build_chain(urdf_text: str, base_link: str, tip_link: str, dtype: torch.dtype) -> pk.SerialChain:
+    """The serial chain base_link -> tip_link, with joint offsets computed in float64.
+
+    pytorch-kinematics' own URDF parser turns every rpy into a float32 quaternion (6e-8 rad of error
+    per joint, ~1e-7 m at the TCP) before any ``.to(float64)``, and writes a stderr warning for each
+    tag it does not know (<contact>, named <visual>s). Kinematics needs only the joints, so the chain
+    is built here from the URDF's joint elements.
+    """
+    root = ET.fromstring(urdf_text)
+    by_child = {j.find("child").get("link"): j for j in root.findall("joint")}
+    path = []
+    link = tip_link
+    while link != base_link:
+        if link not in by_child:
+            raise KeyError(f"no joint path from {base_link} to {tip_link} (stuck at {link})")
+        path.append(by_child[link])
+        link = path[-1].find("parent").get("link")
+    base = pk.Frame(base_link, link=pk.Link(base_link), joint=pk.Joint(dtype=dtype))
+    parent = base
+    for joint in reversed(path):
+        origin = joint.find("origin")
+        T = np.eye(4)
+        if origin is not None:
+            T[:3, :3] = _rpy_matrix(_floats(origin.get("rpy"), (0.0, 0.0, 0.0)))
+            T[:3, 3] = _floats(origin.get("xyz"), (0.0, 0.0, 0.0))
+        kind = joint.get("type")
+        if kind not in ("revolute", "prismatic", "fixed"):
+            raise ValueError(f"joint {joint.get('name')} has unsupported type {kind!r}")
+        limit = joint.find("limit")
+        limits = None if limit is None else (float(limit.get("lower", 0)), float(limit.get("upper", 0)))
+        axis = joint.find("axis")
+        pk_joint = pk.Joint(joint.get("name"), offset=pk.Transform3d(matrix=torch.tensor(T, dtype=dtype)),
+                            joint_type=kind, axis=_floats(None if axis is None else axis.get("xyz"), (1.0, 0.0, 0.0)),
+                            dtype=dtype, limits=limits)
+        child = joint.find("child").get("link")
+        frame = pk.Frame(child, link=pk.Link(child), joint=pk_joint)
+        parent.add_child(frame)
+        parent = frame
+    return pk.SerialChain(pk.Chain(base, dtype=dtype), tip_link, dtype=dtype)
+
+
+def _rotation_angle(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
+    """Geodesic angle between rotation matrices (..., 3, 3); atan2 keeps it accurate near 0 and pi."""
+    R = R_a.transpose(-1, -2) @ R_b
+    cos = (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0
+    vee = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    return torch.atan2(vee.norm(dim=-1) / 2.0, cos)
+
+
+class FR3Kinematics:
+    """Batched FK/IK of the serial chain ``description.base_link`` -> ``description.tcp_link``.
+
+    ``dtype``: float64 (default) because the solver's internal 1e-6 m tolerance sits at float32's
+    resolution, and float32 was no faster here (a batch of 256 top-down targets takes the same time).
+    FK matches PyBullet to 5e-8 m; that is PyBullet's own single-precision build.
+    """
+
+    def __init__(self, description: RobotDescription, *, dtype: torch.dtype = torch.float64):
+        try:
+            text = description.urdf_path.read_text(encoding="utf-8")
+            chain = _build_chain(text, description.base_link, description.tcp_link, dtype)
+        except (OSError, ET.ParseError, KeyError, ValueError) as exc:
+            raise RobotDescriptionError(
+                f"cannot build the kinematic chain from {description.urdf_path} ({exc}); reload the "
+                "description with grasp_bench.robot.load_fr3().") from exc
+        names = tuple(chain.get_joint_parameter_names(exclude_fixed=True))
+        if names != tuple(description.arm_joints):
+            raise RobotDescriptionError(
+                f"chain {description.base_link} -> {description.tcp_link} has joints {names}, expected "
+                f"{description.arm_joints}.")
+        limits = description.arm_limits
+        self.description = description
+        self.dtype = dtype
+        self.lower = np.asarray(limits.lower, dtype=np.float64)
+        """(7,) lower joint limits (rad)."""
+        self.upper = np.asarray(limits.upper, dtype=np.float64)
+        """(7,) upper joint limits (rad)."""
+        self._lower = torch.tensor(self.lower, dtype=dtype)
+        self._upper = torch.tensor(self.upper, dtype=dtype)
+        # pytorch-kinematics projects onto chain.low/high; make them the FR3 limits explicitly rather
+        # than trusting whatever URDF the chain came from.
+        chain.low = self._lower.clone()
+        chain.high = self._upper.clone()
+        self._chain = chain
+        self._joint_limits = torch.stack([self._lower, self._upper], dim=1)  # (7, 2) as pk wants
+        self._ready = torch.tensor(description.ready_q, dtype=dtype)
+
+    # -- forward kinematics ------------------------------------------------------------------------
+    def _as_q(self, q: np.ndarray, what: str) -> tuple[torch.Tensor, bool]:
+        arr = np.asarray(q, dtype=np.float64)
+        single = arr.ndim == 1
+        arr = arr.reshape(1, -1) if single else arr
+        if arr.ndim != 2 or arr.shape[1] != 7 or not np.isfinite(arr).all():
+            raise ConfigError(f"{what} must be a finite (7,) or (B, 7) array of joint angles, got shape "
+                              f"{np.shape(q)}.")
+        return torch.as_tensor(arr, dtype=self.dtype), single
+
+    def _fk(self, q: torch.Tensor) -> torch.Tensor:
+        return self._chain.forward_kinematics(q).get_matrix()
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """``T_base_tcp`` for joint angles ``q`` (rad): (7,) -> (4, 4), (B, 7) -> (B, 4, 4)."""
+        qt, single = self._as_q(q, "q")
+        with torch.no_grad():
+            T = self._fk(qt).numpy().astype(np.float64)
+        return T[0] if single else T
+
+    # -- inverse kinematics ------------------------------------------------------------------------
+    def _errors(self, q: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        T = self._fk(q)
+        return (T[:, :3, 3] - target[:, :3, 3]).norm(dim=-1), _rotation_angle(T[:, :3, :3], target[:, :3, :3])
+
+    def _within(self, q: torch.Tensor) -> torch.Tensor:
+        return ((q >= self._lower) & (q <= self._upper)).all(dim=-1)
+
+    def _solve(self, starts: torch.Tensor, target: torch.Tensor, iterations: int, stop_stalled: bool) -> torch.Tensor:
+        """(n, R, 7) start configurations for n targets -> (n, R, 7) solutions, within the limits."""
+        n, R, _ = starts.shape
+        solver = pk.PseudoInverseIK(
+            self._chain, retry_configs=starts[0], joint_limits=self._joint_limits,
+            pos_tolerance=_SOLVER_TOL[0], rot_tolerance=_SOLVER_TOL[1], max_iterations=iterations,
+            early_stopping_any_converged=True, early_stopping_no_improvement="all" if stop_stalled else None,
+            # Projected steps instead of pk's post-hoc wrap-clamp-refine (10 extra iterations per call).
+            enforce_joint_limits=False, clamp_to_limits=True)
+        solver.initial_config = starts.reshape(n * R, 7)  # per-target starts
+        solution = solver.solve(pk.Transform3d(matrix=target, dtype=self.dtype))
+        return torch.clamp(solution.solutions, self._lower, self._upper)
+
+    def ik(self, targets: np.ndarray, q_seed: np.ndarray | None = None, seed: int = 0,
+           pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2) -> IKResult:
+        """Joint angles that put the TCP at ``targets`` ((4, 4) or (B, 4, 4) ``T_base_tcp``).
+
+        ``q_seed`` ((7,) or (B, 7), default the ready pose) is tried first; among the restarts that
+        succeed, the one closest to it in joint space is returned. ``seed`` drives the restarts.
+        """
+        T = np.asarray(targets, dtype=np.float64)
+        T = T.reshape(1, 4, 4) if T.shape == (4, 4) else T
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or not np.isfinite(T).all():
+            raise ConfigError(f"targets must be a finite (4, 4) or (B, 4, 4) array, got shape {np.shape(targets)}.")
+        if not (pos_tol_m > 0 and rot_tol_rad > 0):
+            raise ConfigError("pos_tol_m and rot_tol_rad must be positive.")
+        B = T.shape[0]
+        if B == 0:
+            empty = np.zeros(0)
+            return IKResult(q=np.zeros((0, 7)), success=np.zeros(0, dtype=bool), pos_error_m=empty,
+                            rot_error_rad=empty.copy())
+        if q_seed is None:
+            q0 = self._ready.expand(B, 7)
+        else:
+            q0, _ = self._as_q(q_seed, "q_seed")
+            if q0.shape[0] not in (1, B):
+                raise ConfigError(f"q_seed has {q0.shape[0]} rows for {B} targets; pass (7,) or (B, 7).")
+            q0 = q0.expand(B, 7)
+        q0 = torch.clamp(q0, self._lower, self._upper)
+        target = torch.as_tensor(T, dtype=self.dtype)
+
+        def badness(pos: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
+            return pos / pos_tol_m + rot / rot_tol_rad
+
+        gen = torch.Generator(device="cpu").manual_seed(int(seed))
+        q_best = q0.clone()
+        pos_best, rot_best = self._errors(q0, target)
+        ok_best = torch.zeros(B, dtype=torch.bool)
+        todo = torch.arange(B)
+        with torch.no_grad():
+            for n_random, iterations, stop_stalled in _ROUNDS:
+                if todo.numel() == 0:
+                    break
+                n = todo.numel()
+                if n_random == 0:
+                    starts = q0[todo].unsqueeze(1)
+                else:
+                    u = torch.rand((n, n_random, 7), generator=gen, dtype=self.dtype)
+                    starts = self._lower + (self._upper - self._lower) * u
+                R = starts.shape[1]
+                q = self._solve(starts, target[todo], iterations, stop_stalled)
+                pos, rot = self._errors(q.reshape(n * R, 7), target[todo].repeat_interleave(R, dim=0))
+                pos, rot = pos.view(n, R), rot.view(n, R)
+                ok = (pos <= pos_tol_m) & (rot <= rot_tol_rad) & self._within(q)
+                # Successful restarts: nearest to the seed. Otherwise: smallest normalised error.
+                distance = (q - q0[todo].unsqueeze(1)).norm(dim=-1)
+                pick = torch.where(ok, distance, 1e6 + badness(pos, rot)).argmin(dim=1)
+                rows = torch.arange(n)
+                c_q, c_pos, c_rot, c_ok = q[rows, pick], pos[rows, pick], rot[rows, pick], ok[rows, pick]
+                better = c_ok | (badness(c_pos, c_rot) < badness(pos_best[todo], rot_best[todo]))
+                idx = todo[better]
+                q_best[idx], pos_best[idx], rot_best[idx], ok_best[idx] = (
+                    c_q[better], c_pos[better], c_rot[better], c_ok[better])
+                todo = todo[~c_ok]
+        return IKResult(q=q_best.numpy().astype(np.float64), success=ok_best.numpy().copy(),
+                        pos_error_m=pos_best.numpy().astype(np.float64),
+                        rot_error_rad=rot_best.numpy().astype(np.float64))

@@ -1,0 +1,66 @@
+"""The fixed benchmark suites: which objects each scene holds and how its seeds are derived."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from grasp_bench.errors import SceneError
+from grasp_bench.scene.spec import SceneSpec
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A named list of scenes (fixed object lists), each with a base seed for its drop poses."""
+
+    name: str
+    object_set: str
+    scenes: tuple[tuple[str, ...], ...]
+    base_seeds: tuple[int, ...]
+    description: str
+
+    def scene_spec(self, scene: int, seed: int = 0) -> SceneSpec:
+        """The SceneSpec of scene ``scene`` (0-based) under evaluation seed ``seed``.
+
+        Seed 0 is the canonical layout (the table in README); seed s > 0 drops the same objects from
+        other poses, so repeated seeds measure a policy over layouts, not one lucky arrangement.
+        """
+        if not isinstance(scene, int) or not 0 <= scene < len(self.scenes):
+            raise SceneError(
+                f"suite '{self.name}' has scenes 0..{len(self.scenes) - 1}; got {scene!r}"
+            )
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise SceneError(f"evaluation seeds are ints >= 0; got {seed!r}")
+        return SceneSpec(
+            object_set=self.object_set,
+            objects=self.scenes[scene],
+            seed=self.base_seeds[scene] + 7919 * seed,
+            name=f"{self.name}-{scene}",
+        )
+
+
+# Five scenes of six objects, as the FineGrasp real-robot delicate-clutter table (5 scenes x 6 small
+# objects). Every one of the 18 objects appears at least once; each scene mixes thin/flat items
+# (key, hair clip, scissors) with round ones (lip balm, battery, cap) so no scene is trivially easy.
+DELICATE = Suite(
+    name="delicate",
+    object_set="delicate",
+    scenes=(
+        ("lip_balm", "pen", "key", "eraser", "bottle_cap", "hair_clip"),
+        ("aa_battery", "usb_stick", "scissors", "glue_stick", "die", "teaspoon"),
+        ("marker", "small_screwdriver", "toothbrush", "earbud_case", "key", "lip_balm"),
+        ("hand_cream_tube", "pliers", "aa_battery", "eraser", "hair_clip", "usb_stick"),
+        ("pen", "die", "teaspoon", "bottle_cap", "glue_stick", "scissors"),
+    ),
+    base_seeds=(11, 23, 37, 41, 53),
+    description="5 scenes x 6 small delicate objects (the FineGrasp real-robot delicate-clutter protocol)",
+)
+
+SUITES: dict[str, Suite] = {DELICATE.name: DELICATE}
+
+
+def get_suite(name: str) -> Suite:
+    """A suite by name; unknown names raise SceneError listing the known ones."""
+    try:
+        return SUITES[name]
+    except KeyError:
+        raise SceneError(f"unknown suite '{name}'; known suites: {', '.join(sorted(SUITES))}") from None

@@ -1,0 +1,108 @@
+"""The grasp executor, judged physically in real PyBullet simulations."""
+
+import numpy as np
+import pytest
+
+from grasp_bench.grasp import GraspSet
+from grasp_bench.outcome import Outcome
+from grasp_bench.robot.description import load_fr3
+from grasp_bench.robot.executor import ArmExecutor, ExecutorConfig
+from grasp_bench.robot.kinematics import FR3Kinematics
+from grasp_bench.sim.pybullet_robot import PyBulletRobot
+from grasp_bench.sim.pybullet_world import PyBulletWorld
+from helpers import top_down_grasp_world
+
+IDENTITY = np.eye(4)  # grasps below are given in the world frame: the "camera" is the world
+
+
+@pytest.fixture(scope="module")
+def kinematics():
+    return FR3Kinematics(load_fr3())
+
+
+def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm"):
+    world = PyBulletWorld()
+    for i, (name, (x, y)) in enumerate(zip(names, xy)):
+        spec = delicate.get(name)
+        T = np.eye(4)
+        T[:3, 3] = (x, y, 0.5 * spec.dimensions_m[2] + 0.002)
+        world.add_object(i, spec, T)
+    world.settle()
+    robot = PyBulletRobot(world, kinematics.description)
+    return world, ArmExecutor(world, robot, ExecutorConfig(mode=mode), kinematics)
+
+
+def grasp_on(world, delicate, index, width=None, depth=0.02):
+    spec = world.object_spec(index)
+    T = world.object_pose(index)
+    width = spec.graspable_width_m if width is None else width
+    return top_down_grasp_world(T, spec.dimensions_m, width, T[2, 3] + 0.5 * spec.dimensions_m[2], depth_m=depth)
+
+
+@pytest.mark.parametrize("name", ["lip_balm", "aa_battery", "eraser", "marker"])
+def test_top_down_grasp_on_an_isolated_object_lifts_it(delicate, kinematics, name):
+    world, ex = make_world(delicate, kinematics, [name])
+    with world:
+        result = ex.execute(grasp_on(world, delicate, 0), IDENTITY)
+        assert result.outcome is Outcome.SUCCESS, result
+        assert result.object_name == name and result.removed == (0,)
+        assert world.object_indices == ()
+
+
+def test_grasp_of_empty_air_is_an_empty_close(delicate, kinematics):
+    world, ex = make_world(delicate, kinematics, ["lip_balm"])
+    with world:
+        T = world.object_pose(0).copy()
+        T[1, 3] += 0.12  # 12 cm beside the object
+        g = top_down_grasp_world(T, (0.02, 0.02, 0.02), 0.03, 0.03)
+        result = ex.execute(g, IDENTITY)
+        assert result.outcome is Outcome.EMPTY_CLOSE
+        assert world.object_indices == (0,)
+
+
+def test_grasp_driven_into_the_table_fails(delicate, kinematics):
+    world, ex = make_world(delicate, kinematics, ["lip_balm"])
+    with world:
+        g = grasp_on(world, delicate, 0)
+        arr = g.array.copy()
+        arr[0, 15] = -0.05  # grasp point 5 cm below the table top
+        result = ex.execute(GraspSet(arr), IDENTITY)
+        assert result.outcome is Outcome.UNREACHABLE
+        assert world.object_indices == (0,)
+
+
+def test_grasp_out_of_reach_is_unreachable(delicate, kinematics):
+    world, ex = make_world(delicate, kinematics, ["lip_balm"])
+    with world:
+        T = np.eye(4)
+        T[:3, 3] = (1.3, 0.0, 0.02)
+        result = ex.execute(top_down_grasp_world(T, (0.02, 0.02, 0.02), 0.02, 0.02), IDENTITY)
+        assert result.outcome is Outcome.UNREACHABLE
+
+
+def test_grasp_that_lands_the_fingers_on_the_object_collides(delicate, kinematics):
+    world, ex = make_world(delicate, kinematics, ["earbud_case"])
+    with world:
+        z0 = world.object_pose(0)[2, 3]
+        # 45 mm wide case, hand opened to only 1 + 2 cm: the fingertips come down on its lid.
+        result = ex.execute(grasp_on(world, delicate, 0, width=0.01), IDENTITY)
+        assert result.outcome is Outcome.COLLISION
+        assert world.object_indices == (0,)
+        assert abs(world.object_pose(0)[2, 3] - z0) < 0.01
+
+
+def test_no_grasp_is_recorded(delicate, kinematics):
+    world, ex = make_world(delicate, kinematics, ["pen"])
+    with world:
+        assert ex.execute(GraspSet.empty(), IDENTITY).outcome is Outcome.NO_GRASP
+
+
+def test_the_best_feasible_grasp_is_executed(delicate, kinematics):
+    world, ex = make_world(delicate, kinematics, ["aa_battery"])
+    with world:
+        good = grasp_on(world, delicate, 0)
+        far = good.array.copy()
+        far[0, 13] = 1.4  # unreachable, but scored higher
+        far[0, 0] = 5.0
+        result = ex.execute(GraspSet(np.vstack([far, good.array])), IDENTITY)
+        assert result.outcome is Outcome.SUCCESS and result.grasp_rank == 1
