@@ -168,8 +168,8 @@ def workspace_points(observation, box: WorkspaceBox = WorkspaceBox()) -> np.ndar
 
 
 def voxel_down_sample(points: np.ndarray, voxel_size: float) -> np.ndarray:
-    """Open3D voxel-grid down-sampling (one centroid per occupied voxel), rows sorted by voxel index so the
-    order does not depend on Open3D's hash map. Returns float64 N' x 3."""
+    """Open3D voxel-grid down-sampling (one centroid per occupied voxel), rows sorted by x, then y, then z,
+    so the order does not depend on Open3D's hash map or the input order. Returns float64 N' x 3."""
     import open3d as o3d  # lazy: open3d takes most of a second to import
 
     if not voxel_size > 0:
@@ -180,7 +180,7 @@ def voxel_down_sample(points: np.ndarray, voxel_size: float) -> np.ndarray:
         return np.zeros((0, 3))
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     out = np.asarray(cloud.voxel_down_sample(float(voxel_size)).points)
-    keys = np.floor(out / voxel_size).astype(np.int64)
+    keys = np.round(out, 9)  # centroids of distinct voxels differ far more than summation round-off
     return out[np.lexsort(keys.T[::-1])]
 
 
@@ -301,10 +301,16 @@ class GripperCollisionChecker:
         self._tree = cKDTree(pts) if len(pts) else None
 
     # -- per-region point counts ------------------------------------------------------------------
-    def region_counts(self, grasps: GraspSet, approach_dist: float = 0.05, finger_width_m: float | None = None) -> dict[str, np.ndarray]:
+    def region_counts(
+        self,
+        grasps: GraspSet,
+        approach_dist: float = 0.05,
+        finger_width_m: float | None = None,
+        include_palm: bool = True,
+    ) -> dict[str, np.ndarray]:
         """Points per grasp in each region: ``fingers`` (both), ``bottom``, ``shift``, ``palm``, ``inner``
         (between the fingers, the closing region). ``finger_width_m`` overrides the geometry's (to probe
-        clearance with fattened fingers)."""
+        clearance with fattened fingers); ``include_palm=False`` skips the palm (its count stays 0)."""
         g = self.geometry
         fw = float(g.finger_width_m if finger_width_m is None else finger_width_m)
         L = g.finger_length_m
@@ -335,7 +341,7 @@ class GripperCollisionChecker:
         }
         for name, mask in regions.items():
             counts[name] = np.bincount(gi[mask], minlength=m)
-        if g.has_palm:
+        if g.has_palm and include_palm:
             lo = np.stack(
                 np.broadcast_arrays(d - L - g.palm_depth_m, -g.palm_half_width_m, -g.palm_half_height_m), axis=1
             )
@@ -344,7 +350,7 @@ class GripperCollisionChecker:
             counts["palm"] = np.bincount(gi[local[:, 0] > (d - L - g.palm_depth_m)[gi]], minlength=m)
         return counts
 
-    _PIECE_M = 0.03  # boxes are queried in pieces about this large, so bounding spheres stay tight
+    _PIECE_M = 0.04  # boxes are queried in pieces about this large, so bounding spheres stay tight
 
     def _points_in_boxes(self, t, R, lo, hi):
         """(grasp index, grasp-frame coordinates) of the cloud points inside each grasp's box

@@ -182,7 +182,9 @@ class AntipodalPolicy:
         if not free.any():
             return GraspSet.empty()
         world = world[np.flatnonzero(free)]
-        fat = checker.region_counts(world, cfg.approach_dist, finger_width_m=self.geometry.finger_width_m + 0.006)
+        fat = checker.region_counts(
+            world, cfg.approach_dist, finger_width_m=self.geometry.finger_width_m + 0.006, include_palm=False
+        )
         q_clear = 1.0 / (1.0 + fat["fingers"] / 4.0)
         arr = world.array.copy()
         arr[:, 0] = arr[:, 0] + _W_CLEARANCE * q_clear

@@ -102,6 +102,7 @@ def grasps_from_contact_pairs(
     delta = np.minimum(geometry.pad_length_m / 2, delta_table)
     # delta < 0: the fingertips stop short of the contacts; allow a little, as the pads are compliant.
     ok = ok_pair[pi] & (down > 0.0) & (delta >= -0.25 * geometry.pad_length_m)
+    delta = np.where(ok, delta, 0.0)
     tip = mid[pi] + delta[:, None] * a
     rise = np.maximum(top[pi] - mid[pi, 2], 0.0) / np.maximum(down, 0.5)
     depth = np.clip(delta + rise, min_depth_m, max_depth_m)

@@ -165,7 +165,8 @@ def _type_name(tp) -> str:
         return "a comma-separated tuple of " + ", ".join(_type_name(a) for a in typing.get_args(tp) if a is not Ellipsis)
     if origin is typing.Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    return f"a {getattr(tp, '__name__', str(tp))}"
+    label = getattr(tp, "__name__", str(tp))
+    return f"{'an' if label[:1] in 'aeiou' else 'a'} {label}"
 
 
 def _convert(raw: Any, tp):

@@ -6,8 +6,9 @@ import pytest
 from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import Outcome
 from grasp_bench.robot.description import load_fr3
-from grasp_bench.robot.executor import ArmExecutor, ExecutorConfig
+from grasp_bench.robot.executor import GraspExecutor, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics
+from grasp_bench.sim.pybullet_hand import PyBulletFloatingHand
 from grasp_bench.sim.pybullet_robot import PyBulletRobot
 from grasp_bench.sim.pybullet_world import PyBulletWorld
 from helpers import top_down_grasp_world
@@ -28,8 +29,11 @@ def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm"):
         T[:3, 3] = (x, y, 0.5 * spec.dimensions_m[2] + 0.002)
         world.add_object(i, spec, T)
     world.settle()
-    robot = PyBulletRobot(world, kinematics.description)
-    return world, ArmExecutor(world, robot, ExecutorConfig(mode=mode), kinematics)
+    if mode == "arm":
+        robot = PyBulletRobot(world, kinematics.description)
+    else:
+        robot = PyBulletFloatingHand(world, kinematics.description)
+    return world, GraspExecutor(world, robot, ExecutorConfig(mode=mode), kinematics)
 
 
 def grasp_on(world, delicate, index, width=None, depth=0.02):
@@ -39,9 +43,10 @@ def grasp_on(world, delicate, index, width=None, depth=0.02):
     return top_down_grasp_world(T, spec.dimensions_m, width, T[2, 3] + 0.5 * spec.dimensions_m[2], depth_m=depth)
 
 
+@pytest.mark.parametrize("mode", ["arm", "floating"])
 @pytest.mark.parametrize("name", ["lip_balm", "aa_battery", "eraser", "marker"])
-def test_top_down_grasp_on_an_isolated_object_lifts_it(delicate, kinematics, name):
-    world, ex = make_world(delicate, kinematics, [name])
+def test_top_down_grasp_on_an_isolated_object_lifts_it(delicate, kinematics, name, mode):
+    world, ex = make_world(delicate, kinematics, [name], mode=mode)
     with world:
         result = ex.execute(grasp_on(world, delicate, 0), IDENTITY)
         assert result.outcome is Outcome.SUCCESS, result
@@ -49,8 +54,9 @@ def test_top_down_grasp_on_an_isolated_object_lifts_it(delicate, kinematics, nam
         assert world.object_indices == ()
 
 
-def test_grasp_of_empty_air_is_an_empty_close(delicate, kinematics):
-    world, ex = make_world(delicate, kinematics, ["lip_balm"])
+@pytest.mark.parametrize("mode", ["arm", "floating"])
+def test_grasp_of_empty_air_is_an_empty_close(delicate, kinematics, mode):
+    world, ex = make_world(delicate, kinematics, ["lip_balm"], mode=mode)
     with world:
         T = world.object_pose(0).copy()
         T[1, 3] += 0.12  # 12 cm beside the object
@@ -80,8 +86,9 @@ def test_grasp_out_of_reach_is_unreachable(delicate, kinematics):
         assert result.outcome is Outcome.UNREACHABLE
 
 
-def test_grasp_that_lands_the_fingers_on_the_object_collides(delicate, kinematics):
-    world, ex = make_world(delicate, kinematics, ["earbud_case"])
+@pytest.mark.parametrize("mode", ["arm", "floating"])
+def test_grasp_that_lands_the_fingers_on_the_object_collides(delicate, kinematics, mode):
+    world, ex = make_world(delicate, kinematics, ["earbud_case"], mode=mode)
     with world:
         z0 = world.object_pose(0)[2, 3]
         # 45 mm wide case, hand opened to only 1 + 2 cm: the fingertips come down on its lid.

@@ -25,6 +25,19 @@ MAX_CONSECUTIVE_FAILURES = 2
 """The FineGrasp real-robot protocol: a scene ends when two grasps fail in a row."""
 
 
+MAX_DEPTH_M = 10.0
+"""Largest depth the camera reports (the D435 noise model's max range)."""
+
+
+def _action_space() -> gym.spaces.Box:
+    """Bounds of one GraspNet-1B row: score, width/height/depth (m), rotation entries, translation (m,
+    camera frame), object id."""
+    low = np.array([-1e3, 0, 0, 0] + [-1.0] * 9 + [-2.0] * 3 + [-1.0])
+    high = np.array([1e3, 0.1, 0.1, 0.1] + [1.0] * 9 + [2.0] * 3 + [1e3])
+    return gym.spaces.Box(np.tile(low, (MAX_GRASPS_IN_ACTION, 1)), np.tile(high, (MAX_GRASPS_IN_ACTION, 1)),
+                          dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class PolicyFailure:
     """An action that records a failed attempt without moving the robot: what the runner sends when a
@@ -114,13 +127,13 @@ class ClutterClearEnv(gym.Env):
         h, w = sensor.intrinsics.height, sensor.intrinsics.width
         self.observation_space = gym.spaces.Dict(
             {
-                "depth": gym.spaces.Box(0.0, np.inf, (h, w), np.float32),
+                "depth": gym.spaces.Box(0.0, MAX_DEPTH_M, (h, w), np.float32),
                 "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
-                "K": gym.spaces.Box(0.0, np.inf, (3, 3), np.float64),
-                "T_world_camera": gym.spaces.Box(-np.inf, np.inf, (4, 4), np.float64),
+                "K": gym.spaces.Box(0.0, 1e4, (3, 3), np.float64),
+                "T_world_camera": gym.spaces.Box(-10.0, 10.0, (4, 4), np.float64),
             }
         )
-        self.action_space = gym.spaces.Box(-np.inf, np.inf, (MAX_GRASPS_IN_ACTION, GRASP_ARRAY_LEN), np.float64)
+        self.action_space = _action_space()
         self._world = None
         self._robot = None
         self._executor = None
@@ -146,10 +159,11 @@ class ClutterClearEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        from grasp_bench.robot.executor import ArmExecutor
+        from grasp_bench.robot.executor import GraspExecutor
         from grasp_bench.robot.kinematics import FR3Kinematics
         from grasp_bench.scene.clutter import settle_scene
         from grasp_bench.scene.object_set import load_object_set
+        from grasp_bench.sim.pybullet_hand import PyBulletFloatingHand
         from grasp_bench.sim.pybullet_robot import PyBulletRobot
         from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
 
@@ -160,10 +174,13 @@ class ClutterClearEnv(gym.Env):
         self.close()
         self._world = PyBulletWorld()
         populate(self._world, settled, object_set)
-        self._robot = PyBulletRobot(self._world, self.robot_description)
-        if self._kinematics is None:
-            self._kinematics = FR3Kinematics(self.robot_description)
-        self._executor = ArmExecutor(self._world, self._robot, self.executor_config, self._kinematics)
+        if self.executor_config.mode == "arm":
+            self._robot = PyBulletRobot(self._world, self.robot_description)
+            if self._kinematics is None:
+                self._kinematics = FR3Kinematics(self.robot_description)
+        else:
+            self._robot = PyBulletFloatingHand(self._world, self.robot_description)
+        self._executor = GraspExecutor(self._world, self._robot, self.executor_config, self._kinematics)
         self._scene_spec = spec
         # One generator per consumer, derived from the episode seed (sensor here; the policy gets its own).
         sensor_seq, self._executor_seq = np.random.SeedSequence([episode_seed, 0x5EED]).spawn(2)

@@ -173,30 +173,90 @@ class GraspFilter:
         return out
 
 
-class ArmExecutor:
-    """Executes grasps with the simulated FR3 (arm mode) in a world that holds the robot."""
+class ArmMotion:
+    """Moves the FR3 arm: teleport to the pre-grasp configuration, straight TCP lines by batched IK."""
+
+    def __init__(self, robot, kinematics: FR3Kinematics, T_base_world: np.ndarray):
+        self.robot = robot
+        self.kinematics = kinematics
+        self.T_base_world = T_base_world
+
+    def place_at_pregrasp(self, candidate: Candidate) -> None:
+        self.robot.reset_arm(candidate.q_pregrasp)
+
+    def plan_line(self, T_from: np.ndarray, T_to: np.ndarray, n: int):
+        """Joint waypoints (n x 7) along the straight TCP line (one batched IK seeded at the current
+        configuration, so every waypoint stays on the same arm branch); None if any is unreachable."""
+        s = np.arange(1, n + 1) / n
+        T = np.tile(T_to, (n, 1, 1))
+        T[:, :3, 3] = T_from[:3, 3] + s[:, None] * (T_to[:3, 3] - T_from[:3, 3])
+        result = self.kinematics.ik(self.T_base_world @ T, q_seed=self.robot.arm_q())
+        return result.q if result.success.all() else None
+
+    def start(self):
+        return self.robot.arm_q()
+
+    def command(self, plan_start, plan, s: float) -> None:
+        """Command the point at fraction ``s`` in [0, 1] of the path start -> waypoints."""
+        path = np.vstack([plan_start, plan])
+        x = s * (len(path) - 1)
+        i = min(int(np.floor(x)), len(path) - 2)
+        self.robot.command_arm(path[i] + (x - i) * (path[i + 1] - path[i]))
+
+    def home(self) -> None:
+        self.robot.reset_arm(np.asarray(self.robot.description.ready_q))
+
+
+class HandMotion:
+    """Moves the free-floating hand: its carrying constraint follows straight TCP lines."""
+
+    def __init__(self, hand):
+        self.robot = hand
+
+    def place_at_pregrasp(self, candidate: Candidate) -> None:
+        self.robot.teleport_tcp(candidate.T_world_pregrasp)
+
+    def plan_line(self, T_from: np.ndarray, T_to: np.ndarray, n: int):
+        return (T_from.copy(), T_to.copy())
+
+    def start(self):
+        return None
+
+    def command(self, plan_start, plan, s: float) -> None:
+        T_from, T_to = plan
+        T = T_to.copy()
+        T[:3, 3] = T_from[:3, 3] + s * (T_to[:3, 3] - T_from[:3, 3])
+        self.robot.command_tcp(T)
+
+    def home(self) -> None:
+        self.robot.home()
+
+
+class GraspExecutor:
+    """Executes grasps with the simulated FR3 (``mode="arm"``) or a free Franka Hand (``"floating"``).
+
+    ``robot`` is a PyBulletRobot in arm mode and a PyBulletFloatingHand in floating mode.
+    """
+
+    WAYPOINTS = 8
 
     def __init__(self, world, robot, config: ExecutorConfig | None = None,
                  kinematics: FR3Kinematics | None = None):
         self.world = world
         self.robot = robot
         self.config = config or ExecutorConfig()
-        self.kinematics = kinematics or FR3Kinematics(robot.description)
-        self.filter = GraspFilter(self.config, self.kinematics, robot.T_world_base)
+        if self.config.mode == "arm":
+            self.kinematics = kinematics or FR3Kinematics(robot.description)
+            T_world_base = robot.T_world_base
+            self.filter = GraspFilter(self.config, self.kinematics, T_world_base)
+            self.motion = ArmMotion(robot, self.kinematics, self.filter.T_base_world)
+        else:
+            self.kinematics = None
+            self.filter = GraspFilter(self.config, None, np.eye(4))
+            self.motion = HandMotion(robot)
         self.dt = world.physics.time_step_s
 
-    # -- motion helpers ----------------------------------------------------------------------------
-    def _line_waypoints(self, T_from: np.ndarray, T_to: np.ndarray, q_from: np.ndarray, n: int) -> np.ndarray | None:
-        """Joint waypoints (n x 7) along the straight TCP line T_from -> T_to (one batched IK, seeded at
-        ``q_from`` so every waypoint stays on the same arm branch); None if any is unreachable."""
-        s = np.arange(1, n + 1) / n
-        T = np.tile(T_to, (n, 1, 1))
-        T[:, :3, 3] = T_from[:3, 3] + s[:, None] * (T_to[:3, 3] - T_from[:3, 3])
-        result = self.kinematics.ik(self.filter.T_base_world @ T, q_seed=q_from)
-        if not result.success.all():
-            return None
-        return result.q
-
+    # -- helpers -----------------------------------------------------------------------------------
     def _robot_in_contact(self, force_limit: float | None) -> bool:
         """True if the robot touches the table, or any object with more than ``force_limit`` N."""
         if self.robot.contacts_with(self.world.table_id):
@@ -208,21 +268,15 @@ class ArmExecutor:
                 return True
         return False
 
-    def _follow(self, waypoints: np.ndarray, duration_s: float, watch_collisions: bool) -> bool:
-        """Track joint waypoints, interpolated per step, over ``duration_s``; False on a collision."""
-        q_start = self.robot.arm_q()
-        path = np.vstack([q_start, waypoints])
+    def _follow(self, plan, duration_s: float, watch_collisions: bool) -> bool:
+        """Track a planned line over ``duration_s``, then settle 0.1 s; False on a collision."""
+        start = self.motion.start()
         steps = max(1, int(round(duration_s / self.dt)))
-        s = np.linspace(0.0, len(path) - 1, steps + 1)[1:]
-        for k, sk in enumerate(s):
-            i = min(int(np.floor(sk)), len(path) - 2)
-            target = path[i] + (sk - i) * (path[i + 1] - path[i])
-            self.robot.command_arm(target)
+        for k in range(1, steps + 1):
+            self.motion.command(start, plan, k / steps)
             self.world.step()
-            if watch_collisions and k % 4 == 3 and self._robot_in_contact(self.config.collision_force_n):
+            if watch_collisions and k % 4 == 0 and self._robot_in_contact(self.config.collision_force_n):
                 return False
-        # let the arm catch up with the last waypoint
-        self.robot.command_arm(path[-1])
         self.world.step(int(round(0.1 / self.dt)))
         return True
 
@@ -260,60 +314,58 @@ class ArmExecutor:
         c = candidates[0]
         base.update(grasp_rank=c.rank, grasp_width_m=c.width_m)
         z_before = {i: float(self.world.object_pose(i)[2, 3]) for i in self.world.object_indices}
+        name = lambda i: self.world.object_spec(i).name  # noqa: E731
+
+        def fail(outcome: Outcome, detail: str, obj: int | None = None) -> AttemptResult:
+            extra = {} if obj is None else dict(object_index=obj, object_name=name(obj))
+            return self._finish(AttemptResult(outcome, detail=detail, **extra, **base), z_before)
 
         # Pre-grasp: the hand is placed there directly (the move from home happens high above the
         # clutter and is not what the benchmark measures); touching anything there is a collision.
-        self.robot.reset_arm(c.q_pregrasp)
+        self.motion.place_at_pregrasp(c)
         self.robot.reset_fingers(c.width_m)
         self.world.client.performCollisionDetection()
         if self._robot_in_contact(force_limit=0.0):
-            return self._finish(AttemptResult(Outcome.COLLISION, detail="the hand touches the scene at the pre-grasp", **base), z_before)
+            return fail(Outcome.COLLISION, "the hand touches the scene at the pre-grasp")
 
-        n_wp = 8
-        approach = self._line_waypoints(c.T_world_pregrasp, c.T_world_tcp, c.q_pregrasp, n_wp)
+        approach = self.motion.plan_line(c.T_world_pregrasp, c.T_world_tcp, self.WAYPOINTS)
         if approach is None:
-            return self._finish(AttemptResult(Outcome.UNREACHABLE, detail="the straight approach leaves the FR3's reach", **base), z_before)
-        duration = cfg.pregrasp_distance_m / cfg.approach_speed_mps
-        if not self._follow(approach, duration, watch_collisions=True):
-            return self._finish(AttemptResult(Outcome.COLLISION, detail="contact above the force limit, or with the table, during the approach", **base), z_before)
+            return fail(Outcome.UNREACHABLE, "the straight approach leaves the FR3's reach")
+        if not self._follow(approach, cfg.pregrasp_distance_m / cfg.approach_speed_mps, watch_collisions=True):
+            return fail(Outcome.COLLISION, "contact above the force limit, or with the table, during the approach")
 
         self.robot.command_fingers(0.0, cfg.grip_force_n)
-        self.robot.command_arm(approach[-1])
         self.world.step(int(round(cfg.close_time_s / self.dt)))
         held = self._between_fingers()
         if not held:
-            return self._finish(AttemptResult(Outcome.EMPTY_CLOSE, detail="no object between both pads after closing", **base), z_before)
-        target = min(held, key=lambda i: -z_before[i])  # the topmost held object if several
+            return fail(Outcome.EMPTY_CLOSE, "no object between both pads after closing")
+        target = max(held, key=lambda i: z_before[i])  # the topmost held object if several
 
         T_lift = self.robot.tcp_pose()
         T_up = T_lift.copy()
         T_up[2, 3] += cfg.lift_height_m
-        lift = self._line_waypoints(T_lift, T_up, self.robot.arm_q(), n_wp)
+        lift = self.motion.plan_line(T_lift, T_up, self.WAYPOINTS)
         if lift is None:
-            return self._finish(AttemptResult(Outcome.UNREACHABLE, detail="the lift leaves the FR3's reach", **base), z_before)
+            return fail(Outcome.UNREACHABLE, "the lift leaves the FR3's reach", target)
         self._follow(lift, cfg.lift_height_m / cfg.lift_speed_mps, watch_collisions=False)
         lifted = self._lifted(z_before)
-        name = lambda i: self.world.object_spec(i).name  # noqa: E731
         if len(lifted) >= 2:
-            return self._finish(AttemptResult(Outcome.DOUBLE, object_index=target, object_name=name(target),
-                                              detail=f"objects {sorted(lifted)} came off the table", **base), z_before)
+            return fail(Outcome.DOUBLE, f"objects {sorted(lifted)} came off the table", target)
         held_lifted = lifted & self._between_fingers()
         if not held_lifted:
-            return self._finish(AttemptResult(Outcome.SLIPPED, object_index=target, object_name=name(target),
-                                              detail="the object stayed behind during the lift", **base), z_before)
+            return fail(Outcome.SLIPPED, "the object stayed behind during the lift", target)
         obj = next(iter(held_lifted))
         self.world.step(int(round(cfg.hold_time_s / self.dt)))
         if obj not in (self._lifted(z_before) & self._between_fingers()):
-            return self._finish(AttemptResult(Outcome.DROPPED, object_index=obj, object_name=name(obj),
-                                              detail="the object left the fingers during the hold", **base), z_before)
+            return fail(Outcome.DROPPED, "the object left the fingers during the hold", obj)
         return self._finish(AttemptResult(Outcome.SUCCESS, object_index=obj, object_name=name(obj), **base), z_before)
 
     def _finish(self, result: AttemptResult, z_before: dict[int, float]) -> AttemptResult:
-        """Remove whatever left the table, send the arm home, let the rest settle."""
+        """Remove whatever left the table, send the robot home, let the rest settle."""
         removed = tuple(sorted(self._lifted(z_before))) if z_before else ()
         for index in removed:
             self.world.remove_object(index)
-        self.robot.reset_arm(np.asarray(self.robot.description.ready_q))
+        self.motion.home()
         self.robot.reset_fingers(2 * self.robot.description.finger_max_m)
         if self.world.object_indices:
             steps, limit = 0, int(round(self.config.settle_after_s / self.dt))

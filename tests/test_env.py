@@ -1,0 +1,107 @@
+"""The Gymnasium environments: registration, the env checker, the episode rules, determinism."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import grasp_bench
+from grasp_bench.envs.clutter_clear import PolicyFailure
+from grasp_bench.errors import ConfigError
+from grasp_bench.grasp import GraspSet
+from helpers import GroundTruthTopDownPolicy
+
+# Warnings the checker raises that we accept, with the reason:
+ACCEPTED_WARNINGS = (
+    # The action is a GraspSet of any length; the fixed-size Box is only a container for tooling.
+    "The environment (ClutterClear",
+    # Observations are large float images; the checker's precision hint does not apply.
+    "not within the observation space",
+)
+
+
+@pytest.mark.parametrize("env_id", grasp_bench.ENV_IDS)
+def test_check_env_passes(env_id):
+    env = gym.make(env_id)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+    unexpected = [str(w.message) for w in caught
+                  if not any(a in str(w.message) for a in ACCEPTED_WARNINGS) and issubclass(w.category, UserWarning)]
+    assert not unexpected, unexpected
+    env.close()
+
+
+def test_both_make_spellings_work():
+    for env_id in ("ClutterClear-Delicate-v0", "grasp_bench:ClutterClear-Delicate-v0"):
+        env = gym.make(env_id, noise="ideal", executor_mode="floating")
+        assert env.spec.kwargs["noise"] == "ideal" and env.spec.kwargs["executor_mode"] == "floating"
+        env.close()
+
+
+def test_observation_has_no_ground_truth_and_is_seeded():
+    env = gym.make("ClutterClear-Delicate-v0")
+    obs_a, info_a = env.reset(seed=3, options={"scene": 1})
+    assert set(obs_a) == {"depth", "rgb", "K", "T_world_camera"}
+    assert obs_a["depth"].dtype == np.float32 and (obs_a["depth"] > 0).mean() > 0.5
+    obs_b, info_b = env.reset(seed=3, options={"scene": 1})
+    assert info_a == info_b
+    for key in obs_a:
+        assert np.array_equal(obs_a[key], obs_b[key]), key
+    obs_c, _ = env.reset(seed=4, options={"scene": 1})
+    assert not np.array_equal(obs_a["depth"], obs_c["depth"])
+    truth = env.unwrapped.privileged_state()
+    assert set(truth["object_poses"]) == set(range(6))
+    env.close()
+
+
+def test_two_failures_in_a_row_truncate():
+    env = gym.make("ClutterClear-Delicate-v0")
+    env.reset(seed=0, options={"scene": 0})
+    _, r, term, trunc, info = env.step(GraspSet.empty())
+    assert (r, term, trunc) == (0.0, False, False) and info["attempt"]["outcome"] == "no_grasp_proposed"
+    _, r, term, trunc, info = env.step(PolicyFailure("ValueError: boom"))
+    assert (term, trunc) == (False, True) and info["consecutive_failures"] == 2
+    assert info["attempt"]["outcome"] == "policy_error" and "boom" in info["attempt"]["detail"]
+    env.close()
+
+
+def test_malformed_action_is_a_failed_attempt_not_a_crash():
+    env = gym.make("ClutterClear-Delicate-v0")
+    env.reset(seed=0, options={"scene": 0})
+    bad = np.full((3, 17), np.nan)
+    _, _, _, _, info = env.step(bad)
+    assert info["attempt"]["outcome"] == "policy_error" and "NaN" in info["attempt"]["detail"]
+    _, _, _, _, info = env.step(np.zeros((2, 5)))
+    assert info["attempt"]["outcome"] == "policy_error"
+    env.close()
+
+
+def test_clearing_the_table_terminates(delicate):
+    env = gym.make("ClutterClear-Pile-v0", pile_size=1, executor_mode="arm")
+    policy = GroundTruthTopDownPolicy(delicate)
+    for seed in range(20):  # the first pile whose object the simple test grasp can hold
+        env.reset(seed=seed)
+        name = env.unwrapped.privileged_state()["object_names"][0]
+        if name in ("lip_balm", "aa_battery", "eraser", "marker", "glue_stick", "small_screwdriver"):
+            break
+    obs = env.unwrapped.observation_dataclass(privileged=True)
+    _, reward, terminated, truncated, info = env.step(policy.plan(obs))
+    assert info["attempt"]["outcome"] == "success", info
+    assert (reward, terminated, truncated) == (1.0, True, False)
+    assert info["objects_remaining"] == 0
+    env.close()
+
+
+def test_bad_env_arguments_are_clear_errors():
+    with pytest.raises(ConfigError, match="noise tier"):
+        gym.make("ClutterClear-Delicate-v0", noise="perfect")
+    with pytest.raises(ConfigError, match="backend"):
+        gym.make("ClutterClear-Delicate-v0", backend="mujoco")
+    with pytest.raises(ConfigError, match="executor mode"):
+        gym.make("ClutterClear-Delicate-v0", executor_mode="teleport")
+    env = gym.make("ClutterClear-Delicate-v0")
+    with pytest.raises(ConfigError, match="unknown reset options"):
+        env.reset(seed=0, options={"scenario": 1})

@@ -1,0 +1,112 @@
+"""The protocol runner, the metrics and the tables."""
+
+import json
+
+import pytest
+
+from grasp_bench.errors import ConfigError
+from grasp_bench.protocol.metrics import compute_metrics
+from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, load_summary, read_rows, run_suite
+from helpers import GroundTruthTopDownPolicy
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in r.items() if k != "timing"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def one_scene_run(tmp_path_factory, delicate):
+    out = tmp_path_factory.mktemp("run")
+    config = RunConfig(policy="gt-top-down", scenes=(0,), seeds=(0, 1))
+    summary = run_suite(GroundTruthTopDownPolicy(delicate), config, out)
+    return out, config, summary
+
+
+def test_runner_writes_rows_summary_and_table(one_scene_run):
+    out, config, summary = one_scene_run
+    rows = read_rows(out / EPISODES_FILE)
+    episodes = [r for r in rows if r["kind"] == "episode"]
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert {(e["scene"], e["seed"]) for e in episodes} == {(0, 0), (0, 1)}
+    assert sum(e["attempts"] for e in episodes) == len(attempts) >= 2
+    stored = json.loads((out / "summary.json").read_text())
+    assert stored["metrics"] == summary["metrics"] == compute_metrics(rows)
+    assert stored["versions"]["pybullet"] and stored["object_set"]["content_hash"] == load_object_hash()
+    assert stored["config"]["seeds"] == [0, 1]
+    table = (out / "summary.md").read_text()
+    assert "| delicate-0 |" in table and "success rate" in table and "completion rate" in table
+
+
+def load_object_hash():
+    from grasp_bench.scene.object_set import load_object_set
+
+    return load_object_set("delicate").content_hash
+
+
+def test_same_seeds_write_identical_rows(one_scene_run, tmp_path, delicate):
+    out, config, _ = one_scene_run
+    run_suite(GroundTruthTopDownPolicy(delicate), config, tmp_path)
+    assert _without_timing(read_rows(tmp_path / EPISODES_FILE)) == _without_timing(read_rows(out / EPISODES_FILE))
+
+
+def test_an_interrupted_run_resumes_to_the_same_rows(one_scene_run, tmp_path, delicate):
+    out, config, _ = one_scene_run
+    lines = (out / EPISODES_FILE).read_text().splitlines()
+    first_episode_end = next(i for i, line in enumerate(lines) if '"kind": "episode"' in line)
+    # a crash in the middle of the second episode, with half a line written
+    (tmp_path / EPISODES_FILE).write_text("\n".join(lines[: first_episode_end + 2]) + '\n{"kind": "att')
+    with pytest.raises(ConfigError, match="--resume"):
+        run_suite(GroundTruthTopDownPolicy(delicate), config, tmp_path)
+    run_suite(GroundTruthTopDownPolicy(delicate), config, tmp_path, resume=True)
+    assert _without_timing(read_rows(tmp_path / EPISODES_FILE)) == _without_timing(read_rows(out / EPISODES_FILE))
+
+
+class _Raises:
+    name = "raises"
+    requires_privileged = False
+
+    def reset(self, seed):
+        pass
+
+    def plan(self, observation):
+        raise RuntimeError("model exploded")
+
+
+def test_a_policy_that_raises_fails_its_attempts_and_the_run_goes_on(tmp_path):
+    summary = run_suite(_Raises(), RunConfig(policy="raises", scenes=(0, 1)), tmp_path)
+    rows = read_rows(tmp_path / EPISODES_FILE)
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert len(attempts) == 4 and all(r["outcome"] == "policy_error" for r in attempts)
+    assert "model exploded" in attempts[0]["detail"] and "RuntimeError" in attempts[0]["traceback"]
+    assert summary["metrics"]["success_rate"]["value"] == 0.0
+    assert summary["metrics"]["episodes"] == 2
+
+
+def _episode(scene, seed, successes, attempts, present, small_present, small_removed):
+    return {"kind": "episode", "scene": scene, "scene_name": f"s{scene}", "seed": seed,
+            "objects_initial": present, "objects_removed_by_success": successes, "attempts": attempts,
+            "successes": successes, "cleared": successes == present,
+            "size_classes_present": {"small": small_present, "medium": present - small_present, "large": 0},
+            "size_classes_removed": {"small": small_removed, "medium": successes - small_removed, "large": 0}}
+
+
+def test_metrics_follow_their_definitions():
+    rows = [
+        *[{"kind": "attempt", "outcome": o} for o in ["success"] * 6 + ["success"] * 2 + ["empty_close"] * 2],
+        _episode(0, 0, successes=6, attempts=6, present=6, small_present=5, small_removed=5),
+        _episode(1, 0, successes=2, attempts=4, present=6, small_present=6, small_removed=2),
+    ]
+    m = compute_metrics(rows)
+    assert m["success_rate"]["value"] == pytest.approx(8 / 10)
+    assert m["completion_rate"]["value"] == pytest.approx(1 / 2)
+    assert m["declutter_rate"]["value"] == pytest.approx(8 / 12)
+    assert m["small_object_success"]["value"] == pytest.approx(7 / 11)
+    assert m["per_scene"]["s1"] == {"successes": 2, "attempts": 4, "episodes": 1, "cleared": 0}
+    assert m["outcomes"] == {"empty_close": 2, "success": 8}
+
+
+def test_show_recomputes_from_rows(one_scene_run):
+    out, _, summary = one_scene_run
+    assert load_summary(out)["metrics"] == summary["metrics"]
+    with pytest.raises(ConfigError, match="episodes.jsonl"):
+        load_summary(out / "nowhere")
