@@ -54,9 +54,9 @@ COACD_MAX_HULL_VERTICES = 64
 # many degrees per degree of turn away from the designed pose, among facets turned by at most 90 degrees.
 REST_TURN_PENALTY = 0.25
 # Round objects get hexagonal collision hulls. With rolling_friction 0 (research/robot_sim.md §3) PyBullet
-# at 240 Hz keeps 12- and 32-sided cylinders rolling for seconds after a 2 cm drop (measured: 30-140 mm/s
-# after 3 s); hexagons settle. PyBullet's default 1 mm hull margin puts the hexagon's flats (0.866 r + 1 mm)
-# within 0.1 mm of the visual radius for these 7-11 mm radii.
+# at 240 Hz keeps 12- and 32-sided cylinders rolling after a 2 cm drop (measured: 150-300 mm travelled and
+# still rolling after 3 s); hexagons settle. PyBullet's default 1 mm hull margin puts the hexagon's flats
+# (0.866 r + 1 mm) within 0.1 mm of the visual radius for these 7-11 mm radii.
 ANTI_ROLL_SEGMENTS = 6
 
 
@@ -449,7 +449,7 @@ DESIGNS: tuple[ObjectDesign, ...] = (
                  collision_segments=ANTI_ROLL_SEGMENTS),
     ObjectDesign("bottle_cap", build_bottle_cap, 0.005, 0.6, (0.12, 0.55, 0.25, 1.0), 0.0405, "the rim", False,
                  "38 mm-neck screw closure (juice / sports bottle): Ø 40.5 x 18 mm, 60 ribs, ~5 g polypropylene"),
-    ObjectDesign("earbud_case", build_earbud_case, 0.051, 0.5, (0.98, 0.98, 0.98, 1.0), 0.0452, "its 45 mm side",
+    ObjectDesign("earbud_case", build_earbud_case, 0.051, 0.5, (0.98, 0.98, 0.98, 1.0), 0.0452, "its short side",
                  True, "AirPods Pro (2nd gen) case: 60.6 x 45.2 x 21.7 mm, 50.8 g (Apple tech specs)"),
     ObjectDesign("die", build_die, 0.005, 0.5, (0.95, 0.93, 0.85, 1.0), 0.016, "two faces", True,
                  "Standard six-sided die: 16 mm acrylic cube, rounded corners, drilled pips; ~5 g"),
@@ -652,11 +652,40 @@ def generate(design: ObjectDesign, out_dir: Path) -> dict:
     }
 
 
+def readme_table(out_dir: Path) -> str:
+    """The object table of object_sets/README.md, from the written manifest and collision files."""
+    manifest = json.loads((out_dir / MANIFEST_NAME).read_text())
+    across = {d.name: d.grasped_across for d in DESIGNS}
+    rows = [
+        "| object | x × y × z (mm) | mass (g) | friction | grasp width (mm), across | class | hulls "
+        "| models (source of the dimensions) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for o in manifest["objects"]:
+        dims = " × ".join(f"{1000 * d:.1f}" for d in o["dimensions_m"])
+        hulls = sum(line.startswith("o ") for line in (out_dir / o["collision_mesh"]).read_text().splitlines())
+        rows.append(
+            f"| `{o['name']}` | {dims} | {1000 * o['mass_kg']:g} | {o['lateral_friction']:g} | "
+            f"{1000 * o['graspable_width_m']:g}, {across.get(o['name'], '')} | {o['size_class']} | {hulls} | "
+            f"{o['description']} |"
+        )
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=OUT_DIR, help="output folder (default: %(default)s)")
-    parser.add_argument("--only", nargs="*", help="regenerate only these objects (the manifest keeps the rest)")
+    parser.add_argument("--only", nargs="+", metavar="NAME",
+                        help="regenerate only these objects (the manifest keeps the others' entries)")
+    parser.add_argument("--table", action="store_true",
+                        help="print the README's object table for the set in --out and exit")
     args = parser.parse_args(argv)
+    if args.table:
+        print(readme_table(args.out))
+        return
+    known = [d.name for d in DESIGNS]
+    if args.only and not set(args.only) <= set(known):
+        parser.error(f"unknown object(s) {sorted(set(args.only) - set(known))}; known: {', '.join(known)}")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     (args.out / "meshes").mkdir(parents=True, exist_ok=True)
     manifest_path = args.out / MANIFEST_NAME

@@ -37,7 +37,7 @@ from grasp_bench.pointcloud import (
     voxel_down_sample,
     workspace_points,
 )
-from grasp_bench.policies.pair_grasps import grasps_from_contact_pairs, tilt_angles
+from grasp_bench.policies.pair_grasps import diverse_top_k, grasps_from_contact_pairs, tilt_angles
 
 __all__ = ["AntipodalConfig", "AntipodalPolicy"]
 
@@ -97,9 +97,10 @@ class AntipodalConfig:
 
 
 # Score weights: antipodality matters most; verticality because top-down grasps of small objects on a
-# table leave the fingers the most room; clearance and centrality (long objects grasped near their
-# middle do not pivot in the fingers) next; observed-contact confidence last.
-_W_ANTIPODAL, _W_VERTICAL, _W_CLEARANCE, _W_CENTRAL, _W_OBSERVED = 0.35, 0.25, 0.15, 0.15, 0.10
+# table leave the fingers the most room; clearance, centrality (long objects grasped near their
+# middle do not pivot in the fingers) and a narrow opening (more margin to the stroke) next;
+# observed-contact confidence last.
+_W_ANTIPODAL, _W_VERTICAL, _W_CLEARANCE, _W_CENTRAL, _W_OBSERVED, _W_NARROW = 0.30, 0.25, 0.15, 0.10, 0.10, 0.10
 _MIN_POINTS_PER_CELL = 2  # height-map cells with fewer object points are treated as noise
 _MIN_CELLS_PER_OBJECT = 3
 _WALL_LEVELS = (0.35, 0.65)  # contact heights on the walls, fractions of the local object height
@@ -165,9 +166,10 @@ class AntipodalPolicy:
         q_obs = (conf[i1] * conf[i2])[cand.pair]
         pre = (
             _W_ANTIPODAL * q_anti[cand.pair] + _W_VERTICAL * cand.verticality
-            + _W_CENTRAL * q_central + _W_OBSERVED * q_obs
+            + _W_CENTRAL * q_central + _W_OBSERVED * q_obs + _W_NARROW * (1.0 - cand.widths / cfg.max_width)
         )
         order = np.argsort(-pre, kind="stable")[: cfg.max_checked]
+        footprint = hmap.label_at(mid[order])
         world = GraspSet.from_components(
             scores=pre[order], widths=cand.widths[order], depths=cand.depths[order],
             rotations=cand.rotations[order], translations=cand.translations[order],
@@ -181,14 +183,18 @@ class AntipodalPolicy:
         free &= ~table_collision_mask(world, np.eye(4), self.geometry)
         if not free.any():
             return GraspSet.empty()
-        world = world[np.flatnonzero(free)]
+        world, footprint = world[np.flatnonzero(free)], footprint[free]
         fat = checker.region_counts(
             world, cfg.approach_dist, finger_width_m=self.geometry.finger_width_m + 0.006, include_palm=False
         )
         q_clear = 1.0 / (1.0 + fat["fingers"] / 4.0)
         arr = world.array.copy()
         arr[:, 0] = arr[:, 0] + _W_CLEARANCE * q_clear
-        grasps = GraspSet(arr).sorted()[: cfg.top_k]
+        grasps = GraspSet(arr[diverse_top_k(arr[:, 0], footprint, cfg.top_k)])
+        log.debug(
+            "antipodal: %d visible + %d wall points, %d pairs, %d candidates, %d checked, %d collision-free",
+            len(vis), len(wall), len(p1), len(cand), len(order), len(world),
+        )
         return grasps.transformed(np.linalg.inv(T))
 
     # ------------------------------------------------------------------------------------------
@@ -208,9 +214,13 @@ class AntipodalPolicy:
         max_pair = cfg.max_width - cfg.width_margin
         s = np.arange(1.5 * cfg.voxel, max_pair + 1e-9, step)
         q = c[:, None, :] - s[None, :, None] * n[:, None, :]  # S x K x 3
-        dist, j = tree.query(q.reshape(-1, 3), k=1, distance_upper_bound=cfg.voxel)
-        hit = np.isfinite(dist).reshape(len(idx), len(s))
-        j = np.where(hit.reshape(-1), j, 0).reshape(len(idx), len(s))
+        # The 4 nearest points of each probe: the first exit across the object, and its neighbours, so
+        # the best-aligned partner near the exit wins over whichever point happens to be closest.
+        nn = 4
+        dist, j = tree.query(q.reshape(-1, 3), k=nn, distance_upper_bound=cfg.voxel)
+        shape = (len(idx), len(s) * nn)
+        hit = np.isfinite(dist).reshape(shape)
+        j = np.where(hit, j.reshape(shape), 0)
         d = cloud[j] - c[:, None, :]
         dn = np.linalg.norm(d, axis=2)
         y = d / np.maximum(dn, 1e-12)[..., None]
@@ -218,9 +228,13 @@ class AntipodalPolicy:
         cos2 = np.einsum("skd,skd->sk", normals[j], y)  # n2 . y
         valid = hit & (dn > cfg.voxel) & (dn <= max_pair) & (cos1 >= cos_cone) & (cos2 >= cos_cone)
         has = valid.any(axis=1)
-        first = np.argmax(valid, axis=1)
         rows = np.flatnonzero(has)
-        k = first[rows]
+        # Exit window: from the first valid probe to two voxels past it.
+        first_s = s[np.argmax(valid, axis=1) // nn]
+        s_of = np.repeat(s, nn)
+        window = valid & (s_of[None, :] <= first_s[:, None] + 2 * cfg.voxel)
+        quality = np.where(window, np.minimum(cos1, cos2), -np.inf)
+        k = np.argmax(quality, axis=1)[rows]
         i1, i2 = idx[rows], j[rows, k]
         p1, p2 = cloud[i1], cloud[i2]
         inside = hmap.segment_inside(p1, p2)
@@ -290,6 +304,11 @@ class _HeightMap:
         i, j = self._ij(p)
         return self.occupied[i, j]
 
+    def label_at(self, p: np.ndarray) -> np.ndarray:
+        """Footprint component under each point (0: none)."""
+        i, j = self._ij(p)
+        return self.labels[i, j]
+
     def centrality(self, p: np.ndarray) -> np.ndarray:
         """1 at a footprint's centroid, falling to 0 at its ends."""
         i, j = self._ij(p)
@@ -314,6 +333,17 @@ class _HeightMap:
         i, j = self._ij(q)
         return np.max(self.top[i, j], axis=1)
 
+    def _reach(self, bi, bj, centre, normal) -> np.ndarray:
+        """How far (m, within +-half a cell) the object points of each boundary cell reach along ``normal``."""
+        slot = np.full(self.n * self.n, -1, dtype=np.int64)
+        slot[bi * self.n + bj] = np.arange(bi.size)
+        k = slot[self._obj_cell]
+        on = k >= 0
+        reach = np.full(bi.size, -np.inf)
+        np.maximum.at(reach, k[on], np.einsum("ij,ij->i", self._obj_xy[on] - centre[k[on]], normal[k[on]]))
+        half = 0.5 * self.cell
+        return np.where(np.isfinite(reach), np.clip(reach, -half, half), half)
+
     def walls(self):
         """Points on the footprint boundary at ``_WALL_LEVELS`` of the local height, with horizontal
         outward normals from a local line fit, and a confidence: line-fit linearity, halved where the
@@ -325,40 +355,44 @@ class _HeightMap:
         bi, bj = np.nonzero(boundary)
         if bi.size == 0:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
-        # Outward direction: minus the gradient of the smoothed footprint.
+        centre = self.origin + (np.stack([bi, bj], axis=1) + 0.5) * self.cell
+        slot = np.full((self.n, self.n), -1, dtype=np.int64)
+        slot[bi, bj] = np.arange(bi.size)
+        # First guess of the outward normal: minus the gradient of the smoothed footprint.
         smooth = ndimage.gaussian_filter(occ.astype(float), 1.0)
         gi, gj = np.gradient(smooth)
-        out = -np.stack([gi[bi, bj], gj[bi, bj]], axis=1)
-        # Local line fit (second moments of boundary cells in a 5 x 5 window) for a cleaner normal.
-        b = boundary.astype(float)
-        ii, jj = np.meshgrid(np.arange(self.n, dtype=float), np.arange(self.n, dtype=float), indexing="ij")
-        mean = lambda a: ndimage.uniform_filter(a, size=5)  # noqa: E731
-        m0 = mean(b)[bi, bj]
-        mi, mj = mean(b * ii)[bi, bj] / m0, mean(b * jj)[bi, bj] / m0
-        sii = mean(b * ii * ii)[bi, bj] / m0 - mi**2
-        sjj = mean(b * jj * jj)[bi, bj] / m0 - mj**2
-        sij = mean(b * ii * jj)[bi, bj] / m0 - mi * mj
-        theta = 0.5 * np.arctan2(2 * sij, sii - sjj)  # tangent direction
+        n0 = -np.stack([gi[bi, bj], gj[bi, bj]], axis=1)
+        n0 /= np.maximum(np.linalg.norm(n0, axis=1, keepdims=True), 1e-12)
+        edge0 = centre + self._reach(bi, bj, centre, n0)[:, None] * n0
+        # Refined normal: a line fit through the wall points of the 5 x 5 neighbourhood whose first
+        # guesses agree with this cell's within 35 degrees, so the wall across a corner does not tilt
+        # the fit (small objects have walls only a few cells long).
+        off = np.arange(-2, 3)
+        oi, oj = np.meshgrid(off, off, indexing="ij")
+        ni, nj = bi[:, None] + oi.ravel(), bj[:, None] + oj.ravel()  # B x 25
+        inside = (ni >= 0) & (ni < self.n) & (nj >= 0) & (nj < self.n)
+        nb = np.where(inside, slot[np.clip(ni, 0, self.n - 1), np.clip(nj, 0, self.n - 1)], -1)
+        w = (nb >= 0) & (np.einsum("bkd,bd->bk", n0[np.maximum(nb, 0)], n0) >= np.cos(np.deg2rad(35)))
+        w = w.astype(float)
+        pts = edge0[np.maximum(nb, 0)]  # B x 25 x 2
+        cnt = w.sum(axis=1)
+        mean = np.einsum("bk,bkd->bd", w, pts) / cnt[:, None]
+        dev = pts - mean[:, None, :]
+        sii = np.einsum("bk,bk->b", w, dev[..., 0] ** 2) / cnt
+        sjj = np.einsum("bk,bk->b", w, dev[..., 1] ** 2) / cnt
+        sij = np.einsum("bk,bk->b", w, dev[..., 0] * dev[..., 1]) / cnt
+        theta = 0.5 * np.arctan2(2 * sij, sii - sjj)  # direction of the wall
         normal = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
-        normal *= np.sign(np.einsum("ij,ij->i", normal, out) + 1e-12)[:, None]
+        normal *= np.sign(np.einsum("ij,ij->i", normal, n0) + 1e-12)[:, None]
         spread = np.sqrt(((sii - sjj) / 2) ** 2 + sij**2)
         lam_max, lam_min = (sii + sjj) / 2 + spread, (sii + sjj) / 2 - spread
-        linearity = np.clip(1.0 - lam_min / np.maximum(lam_max, 1e-9), 0.0, 1.0)
-        use_fit = linearity > 0.5
-        g_norm = np.linalg.norm(out, axis=1, keepdims=True)
-        normal = np.where(use_fit[:, None], normal, out / np.maximum(g_norm, 1e-12))
-
-        centre = self.origin + (np.stack([bi, bj], axis=1) + 0.5) * self.cell
+        linearity = np.clip(1.0 - lam_min / np.maximum(lam_max, 1e-12), 0.0, 1.0)
+        use_fit = (cnt >= 3) & (linearity > 0.5)
+        normal = np.where(use_fit[:, None], normal, n0)
+        linearity = np.where(use_fit, linearity, 0.5)
         # The wall sits at the outermost object point of the cell along the normal (half a cell out
         # where the cell holds no point), not at the cell's outer edge: up to a cell less width error.
-        slot = np.full(self.n * self.n, -1, dtype=np.int64)
-        slot[bi * self.n + bj] = np.arange(bi.size)
-        k = slot[self._obj_cell]
-        on = k >= 0
-        reach = np.full(bi.size, -np.inf)
-        np.maximum.at(reach, k[on], np.einsum("ij,ij->i", self._obj_xy[on] - centre[k[on]], normal[k[on]]))
-        reach = np.where(np.isfinite(reach), np.clip(reach, -0.5 * self.cell, 0.5 * self.cell), 0.5 * self.cell)
-        edge = centre + reach[:, None] * normal
+        edge = centre + self._reach(bi, bj, centre, normal)[:, None] * normal
         beyond_i, beyond_j = self._ij(centre + 1.5 * self.cell * normal)
         seen = self.free[beyond_i, beyond_j] & ~occ[beyond_i, beyond_j]
         conf = linearity * np.where(seen, 1.0, 0.5)

@@ -28,13 +28,17 @@ from grasp_bench.errors import ConfigError, PolicyError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import FRANKA_HAND, GripperCollisionChecker, lowest_gripper_z
-from grasp_bench.policies.pair_grasps import grasps_from_contact_pairs, tilt_angles
+from grasp_bench.policies.pair_grasps import diverse_top_k, grasps_from_contact_pairs, tilt_angles
 
 __all__ = ["OracleConfig", "OraclePolicy"]
 
 log = logging.getLogger(__name__)
 
-_W_ANTIPODAL, _W_VERTICAL, _W_CLEARANCE, _W_CENTRAL = 0.4, 0.25, 0.15, 0.2
+# Score weights: antipodality first; top-down approaches leave the fingers most room on a table;
+# clearance, grasping near the centre of mass (long objects do not pivot) and a narrow opening (less
+# travel before contact, more margin to the stroke) next.
+_W_ANTIPODAL, _W_VERTICAL, _W_CLEARANCE, _W_CENTRAL, _W_NARROW = 0.35, 0.25, 0.15, 0.15, 0.10
+_BATCH = 400  # candidates per collision-test batch
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,8 @@ class OracleConfig:
     approach_dist: float = 0.05
     """Length of the approach-shift box behind the gripper checked for collisions, metres."""
     max_checked: int = 2000
-    """Candidates, best pre-scores first, that go through the collision test."""
+    """Most candidates, best pre-scores first, that go through the collision test (in batches, until
+    three times ``top_k`` are collision-free)."""
     top_k: int = 100
     """Grasps returned at most."""
     seed: int | None = None
@@ -151,7 +156,10 @@ class OraclePolicy:
         com = np.stack([m.center_mass for m in meshes])[o]
         half = np.array([m.half_length for m in meshes])[o]
         q_central = np.clip(1.0 - np.linalg.norm(mid - com, axis=1) / np.maximum(half, 1e-3), 0.0, 1.0)
-        pre = _W_ANTIPODAL * q_anti[cand.pair] + _W_VERTICAL * cand.verticality + _W_CENTRAL * q_central
+        pre = (
+            _W_ANTIPODAL * q_anti[cand.pair] + _W_VERTICAL * cand.verticality + _W_CENTRAL * q_central
+            + _W_NARROW * (1.0 - cand.widths / cfg.max_width)
+        )
         order = np.argsort(-pre, kind="stable")[: cfg.max_checked]
         ids = np.array([m.index for m in meshes])[o[order]]
         world = GraspSet.from_components(
@@ -162,18 +170,26 @@ class OraclePolicy:
 
         cloud = np.concatenate([self._collision_points(m) for m in meshes])
         checker = GripperCollisionChecker(cloud, voxel_size=None, geometry=self.geometry, spacing_m=cfg.collision_spacing)
-        counts = checker.region_counts(world, cfg.approach_dist)
-        free = (counts["fingers"] + counts["bottom"] + counts["shift"] + counts["palm"]) == 0
-        free &= lowest_gripper_z(world, np.eye(4), self.geometry) >= 0.0
-        if not free.any():
+        kept = []
+        for start in range(0, len(world), _BATCH):
+            batch = world[np.arange(start, min(start + _BATCH, len(world)))]
+            counts = checker.region_counts(batch, cfg.approach_dist)
+            free = (counts["fingers"] + counts["bottom"] + counts["shift"] + counts["palm"]) == 0
+            free &= lowest_gripper_z(batch, np.eye(4), self.geometry) >= 0.0
+            kept.append(batch.array[free])
+            if sum(len(k) for k in kept) >= 3 * cfg.top_k:
+                break
+        world = GraspSet(np.concatenate(kept))
+        if len(world) == 0:
             return GraspSet.empty()
-        world = world[np.flatnonzero(free)]
         fat = checker.region_counts(
             world, cfg.approach_dist, finger_width_m=self.geometry.finger_width_m + 0.006, include_palm=False
         )
         arr = world.array.copy()
         arr[:, 0] += _W_CLEARANCE / (1.0 + fat["fingers"] / 4.0)
-        grasps = GraspSet(arr).sorted()[: cfg.top_k]
+        chosen = diverse_top_k(arr[:, 0], arr[:, 16], cfg.top_k)
+        log.debug("oracle: %d objects, %d pairs, %d candidates, %d collision-free kept", len(meshes), len(p1), len(cand), len(world))
+        grasps = GraspSet(arr[chosen])
         return grasps.transformed(np.linalg.inv(np.asarray(observation.T_world_camera, dtype=np.float64)))
 
     # ------------------------------------------------------------------------------------------
@@ -251,7 +267,7 @@ class OraclePolicy:
         """Surface points about ``collision_spacing`` apart, from a fixed per-mesh seed so the collision
         test does not depend on the policy's rng; plus the vertices (sharp corners)."""
         spacing = self.config.collision_spacing
-        count = int(np.clip(2.0 * m.face_areas.sum() / spacing**2, 200, 50000))
+        count = int(np.clip(m.face_areas.sum() / spacing**2, 200, 50000))
         p, _ = self._sample_surface(m, count, np.random.default_rng(len(m.faces)))
         return np.concatenate([p, m.vertices])
 

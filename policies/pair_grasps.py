@@ -15,7 +15,7 @@ import numpy as np
 
 from grasp_bench.pointcloud import GripperGeometry
 
-__all__ = ["PairGrasps", "grasps_from_contact_pairs", "tilt_angles"]
+__all__ = ["PairGrasps", "diverse_top_k", "grasps_from_contact_pairs", "tilt_angles"]
 
 _DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -115,3 +115,26 @@ def grasps_from_contact_pairs(
         pair=pi[ok],
         verticality=np.clip(down[ok], 0.0, 1.0),
     )
+
+
+def diverse_top_k(scores: np.ndarray, groups: np.ndarray, k: int, min_per_group: int = 5) -> np.ndarray:
+    """Indices of ``k`` grasps, highest scores first, keeping the best ``max(k // groups, min_per_group)``
+    of every group (object) before the remaining places go to the best of the rest. The result is sorted
+    by score, so ranking is unchanged; only which grasps make the cut is. Ties keep the input order."""
+    scores = np.asarray(scores, dtype=np.float64)
+    order = np.argsort(-scores, kind="stable")
+    if len(order) <= k:
+        return order
+    g = np.asarray(groups)[order]
+    _, inverse = np.unique(g, return_inverse=True)
+    quota = max(k // max(int(inverse.max()) + 1, 1), min_per_group)
+    # Rank of each grasp within its group, in score order.
+    rank = np.empty(len(order), dtype=np.int64)
+    by_group = np.argsort(inverse, kind="stable")
+    starts = np.r_[0, np.flatnonzero(np.diff(inverse[by_group])) + 1]
+    counts = np.diff(np.r_[starts, len(order)])
+    rank[by_group] = np.arange(len(order)) - np.repeat(starts, counts)
+    first = order[rank < quota][:k]
+    rest = order[rank >= quota][: k - len(first)]
+    chosen = np.concatenate([first, rest])
+    return chosen[np.argsort(-scores[chosen], kind="stable")]

@@ -49,12 +49,15 @@ def test_every_delicate_scene_settles_on_the_workspace(scene, delicate):
     with PyBulletWorld() as world:
         populate(world, settled, delicate)
         world.step(24)
+        before = world.object_poses()
+        world.step(48)  # 0.2 s: a pile at rest stays put
         for i, pose in zip(settled.indices, settled.poses):
             x, y, z = pose[:3, 3]
             assert abs(x - ws.center_xy[0]) <= ws.half_extent_m and abs(y - ws.center_xy[1]) <= ws.half_extent_m
             assert 0.0 < z < 0.06
-            lin, ang = world.object_speed(i)
-            assert lin < 0.02 and ang < 0.5, (delicate.get(settled.object_names[settled.indices.index(i)]).name, lin, ang)
+            moved = np.linalg.norm(world.object_pose(i)[:3, 3] - before[i][:3, 3])
+            assert moved < 2e-3, (settled.object_names[settled.indices.index(i)], moved)
+            assert np.linalg.norm(world.object_pose(i)[:3, 3] - pose[:3, 3]) < 5e-3
 
 
 def test_suite_covers_the_object_set(delicate):

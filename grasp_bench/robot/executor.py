@@ -81,6 +81,9 @@ class Candidate:
 
     rank: int
     width_m: float
+    """The jaw opening used on the approach (the grasp's width plus the margin, capped at the stroke)."""
+    grasp_width_m: float
+    """The width the policy proposed."""
     T_world_tcp: np.ndarray
     T_world_pregrasp: np.ndarray
     q_grasp: np.ndarray | None
@@ -150,7 +153,8 @@ class GraspFilter:
         if keep.size == 0:
             return []
         if self.kinematics is None:  # floating hand: anything above the table is reachable
-            return [Candidate(int(ranked[i]), float(widths[i]), T_tcp[i], T_pre[i], None, None) for i in keep]
+            return [Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), T_tcp[i], T_pre[i], None, None)
+                    for i in keep]
         # Both hand orientations (the fingers are symmetric), grasp and pre-grasp, in one IK batch.
         variants = []
         for i in keep:
@@ -168,7 +172,7 @@ class GraspFilter:
             if i in done or not (ik.success[k] and ik.success[m + k]):
                 continue
             done.add(i)
-            out.append(Candidate(int(ranked[i]), float(widths[i]), Tg, Tp, ik.q[k], ik.q[m + k]))
+            out.append(Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), Tg, Tp, ik.q[k], ik.q[m + k]))
         out.sort(key=lambda c: list(ranked).index(c.rank))
         return out
 
@@ -312,7 +316,7 @@ class GraspExecutor:
         if not candidates:
             return AttemptResult(Outcome.UNREACHABLE, detail="no examined grasp clears the table and is reachable", **base)
         c = candidates[0]
-        base.update(grasp_rank=c.rank, grasp_width_m=c.width_m)
+        base.update(grasp_rank=c.rank, grasp_width_m=c.grasp_width_m)
         z_before = {i: float(self.world.object_pose(i)[2, 3]) for i in self.world.object_indices}
         name = lambda i: self.world.object_spec(i).name  # noqa: E731
 
@@ -368,10 +372,5 @@ class GraspExecutor:
         self.motion.home()
         self.robot.reset_fingers(2 * self.robot.description.finger_max_m)
         if self.world.object_indices:
-            steps, limit = 0, int(round(self.config.settle_after_s / self.dt))
-            while steps < limit:
-                self.world.step(12)
-                steps += 12
-                if self.world.all_at_rest():
-                    break
+            self.world.settle(min_time_s=0.1, timeout_s=self.config.settle_after_s)
         return replace(result, removed=removed)

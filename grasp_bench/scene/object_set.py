@@ -266,7 +266,9 @@ def _parse_object(entry: Any, index: int, root: Path, where: Path) -> ObjectSpec
     name = text("name")
     mass = number("mass_kg")
     if not 0 < mass <= _MAX_MASS_KG:
-        raise ObjectSetError(f"{where}: {label} mass_kg {mass} is outside (0, {_MAX_MASS_KG}] kg; give the mass in kg")
+        raise ObjectSetError(
+            f"{where}: {label} mass_kg {mass} is outside (0, {_MAX_MASS_KG:g}] kg; give the mass in kilograms"
+        )
     lateral, spinning = number("lateral_friction"), number("spinning_friction")
     if lateral <= 0:
         raise fail("lateral_friction", "a positive number")

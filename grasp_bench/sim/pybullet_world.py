@@ -180,24 +180,36 @@ class PyBulletWorld:
         for _ in range(n):
             self.client.stepSimulation()
 
-    def all_at_rest(self) -> bool:
-        lin_max, ang_max = self.physics.rest_linear_speed_mps, self.physics.rest_angular_speed_rps
-        return all(
-            lin < lin_max and ang < ang_max for lin, ang in (self.object_speed(i) for i in self.object_indices)
-        )
+    def _pose_vector(self) -> np.ndarray:
+        return np.array([self.object_pose(i)[:3, :].ravel() for i in self.object_indices]).reshape(-1, 12)
 
-    def settle(self, min_time_s: float = 0.2, check_every: int = 12) -> float:
-        """Step until every object is at rest (checked every ``check_every`` steps after ``min_time_s``)
-        or ``settle_timeout_s`` passes; returns the simulated time (s)."""
+    def settle(self, min_time_s: float = 0.2, timeout_s: float | None = None, window_s: float = 0.1) -> float:
+        """Step until no object moves by more than the rest thresholds within ``window_s`` (checked
+        after ``min_time_s``), or until ``timeout_s`` (default ``settle_timeout_s``); returns the
+        simulated time (s).
+
+        Rest is judged from pose changes: PyBullet's base velocities of resting hulls read up to
+        a few mm/s and tenths of rad/s while the pose stays still to 0.01 mm.
+        """
         dt = self.physics.time_step_s
-        max_steps = int(round(self.physics.settle_timeout_s / dt))
+        timeout_s = self.physics.settle_timeout_s if timeout_s is None else timeout_s
+        window = max(1, int(round(window_s / dt)))
+        max_steps = int(round(timeout_s / dt))
         min_steps = int(round(min_time_s / dt))
+        move_tol = self.physics.rest_linear_speed_mps * window * dt
+        turn_tol = self.physics.rest_angular_speed_rps * window * dt
         steps = 0
+        previous = self._pose_vector()
         while steps < max_steps:
-            self.step(check_every)
-            steps += check_every
-            if steps >= min_steps and self.all_at_rest():
-                break
+            self.step(window)
+            steps += window
+            current = self._pose_vector()
+            if steps >= min_steps and previous.shape == current.shape:
+                moved = np.abs(current[:, [3, 7, 11]] - previous[:, [3, 7, 11]]).max(initial=0.0)
+                turned = np.abs(np.delete(current, [3, 7, 11], axis=1) - np.delete(previous, [3, 7, 11], axis=1)).max(initial=0.0)
+                if moved < move_tol and turned < turn_tol:
+                    break
+            previous = current
         return steps * dt
 
     # -- contacts ----------------------------------------------------------------------------------
