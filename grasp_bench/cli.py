@@ -90,7 +90,7 @@ def cmd_evaluate(args) -> int:
         scenes=tuple(args.scenes) if args.scenes is not None else None,
         noise=args.noise, camera=args.camera, executor_mode=args.executor, backend=args.backend,
         policy_options=options, checkpoint=str(checkpoint) if checkpoint else None,
-        pile_size=args.pile_size, object_set=args.object_set,
+        pile_size=args.pile_size, object_set=args.object_set, grip_force_n=args.grip_force,
     )
     bar = tqdm(desc=f"{args.policy} on {args.suite}", unit="attempt", disable=args.quiet or not sys.stderr.isatty())
     successes = [0]
@@ -152,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="pybullet")
     p.add_argument("--object-set", default="delicate", help="object set for --suite pile")
     p.add_argument("--pile-size", type=int, default=6)
+    p.add_argument("--grip-force", type=float, default=20.0, help="force cap per finger when closing (N)")
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
@@ -165,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", nargs="+")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_show)
+    from grasp_bench.protocol.compare_cli import add_compare_parser
+    add_compare_parser(sub)
     return parser
 
 

@@ -73,6 +73,7 @@ class ClutterClearEnv(gym.Env):
       camera: intrinsics preset ("d435_848x480", "graspnet_1280x720").
       executor_mode: "arm" (FR3 by IK) or "floating" (a free Franka Hand).
       max_attempts: attempt cap per episode (default: 2 x objects + 2).
+      grip_force_n: force cap per finger when closing (N).
     Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4}.
     Action: a GraspSet, or an N x 17 array of GraspNet-1B rows in the camera frame.
     Privileged ground truth (segmentation, object poses and meshes) is kept out of the observation:
@@ -91,6 +92,7 @@ class ClutterClearEnv(gym.Env):
         camera: str = "d435_848x480",
         executor_mode: str = "arm",
         max_attempts: int | None = None,
+        grip_force_n: float = 20.0,
         render_mode: str | None = None,
     ):
         from grasp_bench.robot.description import load_fr3
@@ -120,7 +122,7 @@ class ClutterClearEnv(gym.Env):
         self.noise = noise
         self.render_mode = render_mode
         self.max_attempts = max_attempts
-        self.executor_config = ExecutorConfig(mode=executor_mode)
+        self.executor_config = ExecutorConfig(mode=executor_mode, grip_force_n=float(grip_force_n))
         self.robot_description = load_fr3()
         sensor = sensor_model_preset(camera)
         self.camera = D435Camera(sensor_model=sensor, noise_tier=noise)

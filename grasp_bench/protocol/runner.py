@@ -48,6 +48,7 @@ class RunConfig:
     checkpoint: str | None = None
     pile_size: int = 6
     object_set: str = "delicate"
+    grip_force_n: float = 20.0
 
 
 class _RowWriter:
@@ -127,7 +128,7 @@ def run_suite(
     own_env = env is None
     if own_env:
         kwargs = dict(noise=config.noise, camera=config.camera, executor_mode=config.executor_mode,
-                      backend=config.backend)
+                      backend=config.backend, grip_force_n=config.grip_force_n)
         if config.suite == "pile":
             env = gym.make("ClutterClear-Pile-v0", object_set=config.object_set, pile_size=config.pile_size, **kwargs)
         else:

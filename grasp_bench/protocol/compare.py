@@ -1,0 +1,446 @@
+"""Checkpoint comparison: paired bootstrap over (scene, seed) units, a verdict per metric, a regression gate.
+
+Two result folders are compared only when they were made under the same protocol (suite, object-set
+content hash, scenes and seeds, noise tier, camera, executor, backend, grasp_bench and pybullet
+versions); anything else raises :class:`IncomparableResultsError` naming the field and both values.
+
+The unit of resampling is one episode, identified by (scene, seed): both runs saw the same table
+layout, so the pair is kept together. Each resample draws units with replacement and recomputes every
+metric as a ratio of summed numerators and denominators over the drawn units (the way
+:func:`~grasp_bench.protocol.metrics.compute_metrics` defines it over a whole run), never as a mean of
+per-episode ratios, which would weight a two-attempt episode like a twelve-attempt one. The interval is
+the percentile interval of the resampled differences (Efron & Tibshirani 1993, ch. 13).
+
+Verdict per metric: ``better`` when the whole interval of (candidate - baseline) lies above 0, ``worse``
+when it lies below 0, otherwise ``no detectable difference``. The gate (``--fail-if-worse
+METRIC[:MARGIN]``) fails when the interval's upper bound lies below ``-MARGIN``: the data show, at 95 %
+confidence, that the candidate lost more than MARGIN. docs/compare.md explains this choice and how many
+seeds it takes to see a 10-point drop.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from grasp_bench.errors import ConfigError
+from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, read_rows
+
+__all__ = [
+    "METRICS", "BootstrapConfig", "Gate", "IncomparableResultsError", "ResultSet", "UnitCounts",
+    "check_comparable", "compare_results", "load_result", "paired_bootstrap", "parse_gate",
+    "render_markdown", "unit_counts",
+]
+
+METRICS = ("success_rate", "completion_rate", "declutter_rate", "small_object_success")
+"""The metrics compared, in report order (definitions in protocol/metrics.py)."""
+
+METRIC_LABELS = {
+    "success_rate": "success rate", "completion_rate": "completion rate",
+    "declutter_rate": "declutter rate", "small_object_success": "small-object success",
+}
+
+# Below 5 seeds x 5 scenes the interval under-covers: 8-14 % false alarms at 5-15 episodes in
+# benchmarks/power_analysis.py (results/power_analysis.json), against 3-8.5 % from 25 episodes on.
+MIN_RELIABLE_UNITS = 25
+
+BETTER, WORSE, NO_DIFFERENCE, NOT_MEASURED = "better", "worse", "no detectable difference", "not measured"
+
+# Each protocol field that must agree, as (label, path in summary.json).
+_PROTOCOL_FIELDS = (
+    ("suite", ("config", "suite")),
+    ("object_set", ("object_set", "name")),
+    ("object_set content hash", ("object_set", "content_hash")),
+    ("noise tier", ("config", "noise")),
+    ("camera", ("config", "camera")),
+    ("executor mode", ("config", "executor_mode")),
+    ("backend", ("config", "backend")),
+    ("pile_size", ("config", "pile_size")),
+    ("grasp_bench version", ("versions", "grasp_bench")),
+    ("pybullet version", ("versions", "pybullet")),
+)
+# Recorded but allowed to differ: reported as a warning (a new commit is what a PR gate compares).
+_WARN_FIELDS = (
+    ("git commit", ("versions", "git_commit")),
+    ("numpy version", ("versions", "numpy")),
+    ("torch version", ("versions", "torch")),
+)
+
+
+class IncomparableResultsError(ConfigError):
+    """Two result folders were made under different protocols; ``field`` names what differs.
+
+    Derives from :class:`grasp_bench.errors.ConfigError`, so callers catching the library's errors
+    catch it too.
+    """
+
+    def __init__(self, field_name: str, baseline_path: Path, baseline_value, candidate_path: Path, candidate_value,
+                 hint: str = ""):
+        self.field = field_name
+        self.values = (baseline_value, candidate_value)
+        message = (f"cannot compare {candidate_path} with baseline {baseline_path}: {field_name} differs: "
+                   f"{baseline_value!r} (baseline) vs {candidate_value!r} (candidate)")
+        if hint:
+            message += f"; {hint}"
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class UnitCounts:
+    """Per-unit numerators and denominators of every metric, units sorted by (scene, seed)."""
+
+    units: tuple[tuple[int, int], ...]
+    """(scene, seed) of each row of the arrays."""
+    numerators: np.ndarray
+    """n_units x len(METRICS) int64, columns in METRICS order."""
+    denominators: np.ndarray
+    """n_units x len(METRICS) int64."""
+
+    def totals(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.numerators.sum(axis=0), self.denominators.sum(axis=0)
+
+
+@dataclass(frozen=True)
+class ResultSet:
+    """One result folder, read for comparison."""
+
+    path: Path
+    summary: dict
+    counts: UnitCounts
+
+    @property
+    def label(self) -> str:
+        config = self.summary.get("config", {})
+        label = str(config.get("policy", "?"))
+        checkpoint = config.get("checkpoint")
+        if checkpoint:
+            label += f" @ {Path(checkpoint).name}"
+        return label
+
+
+@dataclass(frozen=True)
+class BootstrapConfig:
+    """How the intervals are computed (recorded in every report)."""
+
+    resamples: int = 10_000
+    """Bootstrap resamples of the (scene, seed) units."""
+    seed: int = 0
+    """Seed of the resampling generator: same inputs and seed, same intervals."""
+    confidence: float = 0.95
+    """Two-sided coverage of the percentile interval."""
+
+    def __post_init__(self) -> None:
+        if self.resamples < 100:
+            raise ConfigError(f"bootstrap resamples must be >= 100, got {self.resamples}")
+        if not 0.5 < self.confidence < 1:
+            raise ConfigError(f"confidence must lie in (0.5, 1), got {self.confidence}")
+        if self.seed < 0:
+            raise ConfigError(f"bootstrap seed must be >= 0, got {self.seed}")
+
+
+@dataclass(frozen=True)
+class Gate:
+    """``--fail-if-worse METRIC[:MARGIN]``: fail when the CI's upper bound of (candidate - baseline) < -margin."""
+
+    metric: str
+    margin: float = 0.0
+    """Allowed loss, absolute rate (0.05 = 5 percentage points)."""
+
+    def spec(self) -> str:
+        return f"{self.metric}:{self.margin:g}"
+
+
+def parse_gate(text: str) -> Gate:
+    """``"success_rate"`` or ``"success_rate:0.05"`` -> Gate; unknown metrics and bad margins raise ConfigError."""
+    name, _, margin_text = text.partition(":")
+    name = name.strip()
+    if name not in METRICS:
+        raise ConfigError(f"--fail-if-worse: unknown metric {name!r}; choose one of {', '.join(METRICS)}")
+    margin = 0.0
+    if margin_text.strip():
+        try:
+            margin = float(margin_text)
+        except ValueError:
+            raise ConfigError(f"--fail-if-worse {text!r}: the margin is an absolute rate such as 0.05") from None
+        if not 0.0 <= margin < 1.0:
+            raise ConfigError(f"--fail-if-worse {text!r}: the margin is an absolute rate in [0, 1), e.g. 0.05")
+    return Gate(name, margin)
+
+
+# -- reading ---------------------------------------------------------------------------------------
+def unit_counts(rows: list[dict], source: str = "rows") -> UnitCounts:
+    """Numerators/denominators per (scene, seed) from the finished-episode rows of one run.
+
+    Row order does not matter; a unit that appears twice is an error (two runs concatenated).
+    """
+    per_unit: dict[tuple[int, int], tuple[list[int], list[int]]] = {}
+    for row in rows:
+        if row.get("kind") != "episode":
+            continue
+        key = (int(row["scene"]), int(row["seed"]))
+        if key in per_unit:
+            raise ConfigError(f"{source}: episode (scene {key[0]}, seed {key[1]}) appears twice; "
+                              "a result folder holds each (scene, seed) once")
+        small_present = int(row["size_classes_present"].get("small", 0))
+        small_removed = int(row["size_classes_removed"].get("small", 0))
+        per_unit[key] = (
+            [int(row["successes"]), int(bool(row["cleared"])), int(row["objects_removed_by_success"]), small_removed],
+            [int(row["attempts"]), 1, int(row["objects_initial"]), small_present],
+        )
+    if not per_unit:
+        raise ConfigError(f"{source} holds no finished episode; run `grasp-bench evaluate` to completion first")
+    units = tuple(sorted(per_unit))
+    num = np.array([per_unit[u][0] for u in units], dtype=np.int64)
+    den = np.array([per_unit[u][1] for u in units], dtype=np.int64)
+    return UnitCounts(units, num, den)
+
+
+def load_result(path: Path | str) -> ResultSet:
+    """A result folder written by ``grasp-bench evaluate`` (episodes.jsonl and summary.json)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ConfigError(f"result folder {path} does not exist; pass a folder written by `grasp-bench evaluate --out`")
+    rows_path, summary_path = path / EPISODES_FILE, path / SUMMARY_JSON
+    if not rows_path.is_file():
+        raise ConfigError(f"{path} holds no {EPISODES_FILE}; pass a folder written by `grasp-bench evaluate --out`")
+    if not summary_path.is_file():
+        raise ConfigError(f"{path} holds no {SUMMARY_JSON} (an unfinished run?); finish it with "
+                          "`grasp-bench evaluate ... --resume` so its provenance is recorded")
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{summary_path} is not valid JSON ({exc})") from exc
+    return ResultSet(path, summary, unit_counts(read_rows(rows_path), str(rows_path)))
+
+
+def _lookup(summary: dict, keys: tuple[str, ...]):
+    value = summary
+    for key in keys:
+        if not isinstance(value, dict):
+            return None
+        value = value.get(key)
+    return value
+
+
+def check_comparable(baseline: ResultSet, candidate: ResultSet) -> list[str]:
+    """Raise IncomparableResultsError on the first protocol field that differs; return warnings."""
+    for label, keys in _PROTOCOL_FIELDS:
+        a, b = _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
+        if a != b:
+            hint = ("re-evaluate the baseline with this version (or the candidate with the baseline's)"
+                    if "version" in label else "evaluate both under the same settings")
+            raise IncomparableResultsError(label, baseline.path, a, candidate.path, b, hint)
+    seeds_a = sorted(_lookup(baseline.summary, ("config", "seeds")) or [])
+    seeds_b = sorted(_lookup(candidate.summary, ("config", "seeds")) or [])
+    if seeds_a != seeds_b:
+        raise IncomparableResultsError("seeds", baseline.path, seeds_a, candidate.path, seeds_b,
+                                       "evaluate both with the same --seeds")
+    scenes_a = sorted({s for s, _ in baseline.counts.units})
+    scenes_b = sorted({s for s, _ in candidate.counts.units})
+    if scenes_a != scenes_b:
+        raise IncomparableResultsError("scenes", baseline.path, scenes_a, candidate.path, scenes_b,
+                                       "evaluate both with the same --scenes")
+    if baseline.counts.units != candidate.counts.units:
+        a, b = set(baseline.counts.units), set(candidate.counts.units)
+        raise IncomparableResultsError(
+            "(scene, seed) episodes", baseline.path, sorted(a - b), candidate.path, sorted(b - a),
+            "the lists show the episodes only one side finished; finish the run with --resume")
+    warnings = []
+    for label, keys in _WARN_FIELDS:
+        a, b = _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
+        if a != b:
+            warnings.append(f"{label} differs: {a!r} (baseline) vs {b!r} (candidate)")
+    return warnings
+
+
+# -- statistics ------------------------------------------------------------------------------------
+def _resample_weights(rng: np.random.Generator, n_units: int, n_resamples: int) -> np.ndarray:
+    """n_resamples x n_units counts: how often each unit is drawn in each resample (rows sum to n_units)."""
+    idx = rng.integers(0, n_units, size=(n_resamples, n_units))
+    offsets = (np.arange(n_resamples) * n_units)[:, None]
+    return np.bincount((idx + offsets).ravel(), minlength=n_resamples * n_units).reshape(n_resamples, n_units)
+
+
+def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1), np.nan)
+
+
+def paired_bootstrap(baseline: UnitCounts, candidate: UnitCounts, config: BootstrapConfig = BootstrapConfig()) -> dict:
+    """Difference candidate - baseline per metric with its percentile CI, from a paired unit bootstrap.
+
+    Both arguments must hold the same units (check_comparable ensures it). Returns
+    ``{metric: {"baseline", "candidate", "difference", "ci_low", "ci_high", "verdict", "undefined_resamples"}}``
+    where rates are floats or None when a denominator is 0.
+    """
+    if baseline.units != candidate.units:
+        raise ConfigError("paired_bootstrap needs the same (scene, seed) units on both sides")
+    n = len(baseline.units)
+    k = len(METRICS)
+    # Columns: baseline numerators, baseline denominators, candidate numerators, candidate denominators.
+    table = np.concatenate([baseline.numerators, baseline.denominators, candidate.numerators,
+                            candidate.denominators], axis=1).astype(np.float64)
+    rng = np.random.default_rng(config.seed)
+    # Chunks keep the weight matrix near 16 MB whatever the number of units.
+    chunk = max(1, min(config.resamples, 2_000_000 // max(n, 1)))
+    diffs = np.empty((config.resamples, k))
+    for start in range(0, config.resamples, chunk):
+        stop = min(start + chunk, config.resamples)
+        sums = _resample_weights(rng, n, stop - start) @ table
+        diffs[start:stop] = (_ratio(sums[:, 2 * k:3 * k], sums[:, 3 * k:])
+                             - _ratio(sums[:, :k], sums[:, k:2 * k]))
+    alpha = 1.0 - config.confidence
+    num_a, den_a = baseline.totals()
+    num_b, den_b = candidate.totals()
+    out = {}
+    for j, metric in enumerate(METRICS):
+        rate_a = float(num_a[j] / den_a[j]) if den_a[j] else None
+        rate_b = float(num_b[j] / den_b[j]) if den_b[j] else None
+        column = diffs[:, j]
+        defined = column[~np.isnan(column)]
+        entry = {
+            "baseline": {"numerator": int(num_a[j]), "denominator": int(den_a[j]), "value": rate_a},
+            "candidate": {"numerator": int(num_b[j]), "denominator": int(den_b[j]), "value": rate_b},
+            "difference": None, "ci_low": None, "ci_high": None, "verdict": NOT_MEASURED,
+            "undefined_resamples": int(column.size - defined.size),
+        }
+        if rate_a is not None and rate_b is not None and defined.size:
+            low, high = np.quantile(defined, [alpha / 2, 1 - alpha / 2])
+            entry.update(difference=rate_b - rate_a, ci_low=float(low), ci_high=float(high),
+                         verdict=BETTER if low > 0 else WORSE if high < 0 else NO_DIFFERENCE)
+        out[metric] = entry
+    return out
+
+
+def _gate_result(gate: Gate, entry: dict, candidate: ResultSet) -> dict:
+    high = entry["ci_high"]
+    if high is None:
+        # A gate on a metric the suite cannot measure is a configuration mistake, not a pass.
+        raise ConfigError(f"--fail-if-worse {gate.spec()}: {gate.metric} is undefined for {candidate.path} or its "
+                          "baseline (a denominator of 0, e.g. no objects of that size class); gate another metric")
+    return {"gate": gate.spec(), "metric": gate.metric, "margin": gate.margin, "ci_high": high,
+            "failed": bool(high < -gate.margin)}
+
+
+# -- the comparison --------------------------------------------------------------------------------
+@dataclass
+class Comparison:
+    """One candidate against the baseline."""
+
+    candidate: ResultSet
+    metrics: dict
+    gates: list[dict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        return any(g["failed"] for g in self.gates)
+
+
+def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfig()) -> dict:
+    """Compare every result folder of ``paths[1:]`` against ``paths[0]``; returns the report dict.
+
+    Every folder is checked against the baseline before any statistics are computed, so an
+    incomparable folder fails the whole comparison. The report is JSON-able; ``report["gate_failed"]``
+    says whether any gate failed.
+    """
+    paths = [Path(p) for p in paths]
+    if len(paths) < 2:
+        raise ConfigError("compare needs a baseline and at least one candidate (two or more result folders)")
+    gates = [g if isinstance(g, Gate) else parse_gate(g) for g in gates]
+    results = [load_result(p) for p in paths]
+    baseline = results[0]
+    warnings = [check_comparable(baseline, r) for r in results[1:]]
+    comparisons = []
+    for candidate, warn in zip(results[1:], warnings):
+        metrics = paired_bootstrap(baseline.counts, candidate.counts, bootstrap)
+        comparisons.append(Comparison(candidate, metrics, [_gate_result(g, metrics[g.metric], candidate) for g in gates], warn))
+    scenes = sorted({s for s, _ in baseline.counts.units})
+    seeds = sorted({s for _, s in baseline.counts.units})
+    config = baseline.summary.get("config", {})
+    notes = []
+    if len(baseline.counts.units) < MIN_RELIABLE_UNITS:
+        notes.append(f"only {len(baseline.counts.units)} paired episodes: below {MIN_RELIABLE_UNITS} the percentile "
+                     "bootstrap calls a difference more often than 5 % of the time when there is none, and a "
+                     "10-point drop is rarely detected (docs/compare.md); evaluate more seeds")
+    return {
+        "format": "grasp-bench-compare/1",
+        "protocol": {
+            "suite": config.get("suite"), "scenes": scenes, "seeds": seeds, "units": len(baseline.counts.units),
+            "noise": config.get("noise"), "camera": config.get("camera"),
+            "executor_mode": config.get("executor_mode"), "backend": config.get("backend"),
+            "object_set": baseline.summary.get("object_set"),
+            "versions": {k: baseline.summary.get("versions", {}).get(k) for k in ("grasp_bench", "pybullet")},
+        },
+        "bootstrap": {"method": "paired percentile bootstrap over (scene, seed) units, ratio of sums",
+                      "resamples": bootstrap.resamples, "seed": bootstrap.seed, "confidence": bootstrap.confidence},
+        "gate_rule": "fail when the CI upper bound of (candidate - baseline) < -margin",
+        "baseline": _describe(baseline),
+        "comparisons": [
+            {"candidate": _describe(c.candidate), "metrics": c.metrics, "gates": c.gates, "warnings": c.warnings,
+             "gate_failed": c.failed}
+            for c in comparisons
+        ],
+        "notes": notes,
+        "gate_failed": any(c.failed for c in comparisons),
+    }
+
+
+def _describe(result: ResultSet) -> dict:
+    config = result.summary.get("config", {})
+    return {"path": str(result.path), "label": result.label, "policy": config.get("policy"),
+            "checkpoint": config.get("checkpoint"), "checkpoint_sha256": result.summary.get("checkpoint_sha256"),
+            "git_commit": result.summary.get("versions", {}).get("git_commit")}
+
+
+# -- the report ------------------------------------------------------------------------------------
+def _rate_cell(rate: dict) -> str:
+    if rate["value"] is None:
+        return f"n/a ({rate['numerator']}/{rate['denominator']})"
+    return f"{100 * rate['value']:.1f}% ({rate['numerator']}/{rate['denominator']})"
+
+
+def _points(x: float) -> str:
+    return f"{100 * x:+.1f}"
+
+
+def render_markdown(report: dict) -> str:
+    """The comparison as Markdown: one table per candidate, then the gates (fit for a PR comment)."""
+    proto, boot = report["protocol"], report["bootstrap"]
+    base = report["baseline"]
+    lines = [
+        f"## Checkpoint comparison against baseline `{base['label']}` ({base['path']})",
+        "",
+        f"Suite `{proto['suite']}`, scenes {proto['scenes']}, seeds {proto['seeds']} ({proto['units']} paired "
+        f"(scene, seed) episodes), noise `{proto['noise']}`, camera `{proto['camera']}`, executor "
+        f"`{proto['executor_mode']}`, backend `{proto['backend']}`. Differences are candidate - baseline in "
+        f"percentage points with a {100 * boot['confidence']:g} % paired bootstrap CI "
+        f"({boot['resamples']} resamples over episodes, seed {boot['seed']}).",
+    ]
+    for comp in report["comparisons"]:
+        cand = comp["candidate"]
+        lines += ["", f"### `{cand['label']}` ({cand['path']})", "",
+                  "| metric | baseline | candidate | difference, pts [95 % CI] | verdict |",
+                  "|---|---|---|---|---|"]
+        for metric in METRICS:
+            m = comp["metrics"][metric]
+            diff = ("n/a" if m["difference"] is None else
+                    f"{_points(m['difference'])} [{_points(m['ci_low'])}, {_points(m['ci_high'])}]")
+            verdict = f"**{m['verdict']}**" if m["verdict"] in (BETTER, WORSE) else m["verdict"]
+            lines.append(f"| {METRIC_LABELS[metric]} | {_rate_cell(m['baseline'])} | {_rate_cell(m['candidate'])} "
+                         f"| {diff} | {verdict} |")
+        for gate in comp["gates"]:
+            state = "**FAILED**" if gate["failed"] else "passed"
+            relation = "<" if gate["failed"] else ">="
+            lines.append(f"\nGate `{gate['gate']}`: {state} (CI upper bound {_points(gate['ci_high'])} pts "
+                         f"{relation} -{100 * gate['margin']:g} pts).")
+        for warning in comp["warnings"]:
+            lines.append(f"\nNote: {warning}.")
+    for note in report.get("notes", []):
+        lines += ["", f"Note: {note}."]
+    if any(c["gates"] for c in report["comparisons"]):
+        lines += ["", "Regression gate: " + ("**FAILED**" if report["gate_failed"] else "passed") + "."]
+    return "\n".join(lines) + "\n"
