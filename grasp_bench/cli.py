@@ -124,6 +124,14 @@ def cmd_show(args) -> int:
     return EXIT_OK
 
 
+def cmd_checkpoint_info(args) -> int:
+    from grasp_bench.policies.neural.checkpoint import checkpoint_info, format_report
+
+    report = checkpoint_info(Path(args.path))
+    print(format_report(report))
+    return EXIT_OK if report.loads else EXIT_ERROR
+
+
 # -- parser ----------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="grasp-bench", description=__doc__.splitlines()[0].split(": ", 1)[1])
@@ -158,6 +166,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("checkpoint", help="inspect a neural-policy checkpoint before spending a CI job on it")
+    ck = p.add_subparsers(dest="checkpoint_command", required=True)
+    info = ck.add_parser("info", help="format, model family, parameters, missing/unexpected keys, shape mismatches")
+    info.add_argument("path")
+    info.set_defaults(func=cmd_checkpoint_info)
 
     p = sub.add_parser("list", help="suites, policies and object sets")
     p.set_defaults(func=cmd_list)

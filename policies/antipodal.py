@@ -375,7 +375,9 @@ class _HeightMap:
         w = (nb >= 0) & (np.einsum("bkd,bd->bk", n0[np.maximum(nb, 0)], n0) >= np.cos(np.deg2rad(35)))
         w = w.astype(float)
         pts = edge0[np.maximum(nb, 0)]  # B x 25 x 2
-        cnt = w.sum(axis=1)
+        # A cell with no agreeing neighbour (degenerate normal) keeps its own normal below (use_fit);
+        # the clamp only keeps its unused statistics finite.
+        cnt = np.maximum(w.sum(axis=1), 1.0)
         mean = np.einsum("bk,bkd->bd", w, pts) / cnt[:, None]
         dev = pts - mean[:, None, :]
         sii = np.einsum("bk,bk->b", w, dev[..., 0] ** 2) / cnt

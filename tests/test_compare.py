@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import random
 import shutil
@@ -218,6 +219,23 @@ def test_results_of_different_protocols_are_refused(runs, tmp_path, capsys, fiel
     assert f"{field} differs" in str(info.value) and str(other) in str(info.value)
     assert main(["compare", str(good), str(other)]) == EXIT_CANNOT_COMPARE
     assert f"{field} differs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", sorted(f.name for f in dataclasses.fields(RunConfig)
+                                        if f.name not in {"policy", "policy_options", "checkpoint", "seeds", "scenes"}))
+def test_every_protocol_setting_of_the_run_config_must_agree(runs, tmp_path, name):
+    good, bad = runs
+    value = json.loads((good / SUMMARY_JSON).read_text())["config"][name]
+    other = _copy(bad, tmp_path / "other",
+                  lambda s: s["config"].update({name: value + 1 if isinstance(value, (int, float)) else f"{value}-x"}))
+    with pytest.raises(IncomparableResultsError, match="differs"):
+        compare_results([good, other])
+
+
+def test_a_summary_without_a_newer_setting_reads_as_its_default(runs, tmp_path):
+    good, bad = runs
+    older = _copy(bad, tmp_path / "older", lambda s: s["config"].pop("pile_size"))
+    assert compare_results([good, older])["comparisons"][0]["metrics"]
 
 
 def test_different_episodes_are_refused(tmp_path):

@@ -58,6 +58,7 @@ jobs:
         with:
           python-version: "3.11"
           cache: pip
+          cache-dependency-path: pyproject.toml
 
       - name: System libraries
         run: sudo apt-get update && sudo apt-get install -y libusb-1.0-0
@@ -78,6 +79,7 @@ jobs:
           print("executor=" + c["executor_mode"])
           print("backend=" + c["backend"])
           print("pybullet=" + (s["versions"].get("pybullet") or ""))
+          print("grip_force=" + str(c.get("grip_force_n", "")))
           EOF
 
       - name: Install (CPU torch, then grasp-bench)
@@ -97,6 +99,7 @@ jobs:
                 --executor "${{ steps.protocol.outputs.executor }}" --backend "${{ steps.protocol.outputs.backend }}"
                 --out out/candidate --quiet)
           if [ -n "${{ steps.protocol.outputs.scenes }}" ]; then args+=(--scenes ${{ steps.protocol.outputs.scenes }}); fi
+          if [ -n "${{ steps.protocol.outputs.grip_force }}" ]; then args+=(--grip-force "${{ steps.protocol.outputs.grip_force }}"); fi
           if [ -n "$CHECKPOINT" ]; then args+=(--checkpoint "$CHECKPOINT"); fi
           grasp-bench evaluate "${args[@]}"
 

@@ -1,8 +1,9 @@
 """Checkpoint comparison: paired bootstrap over (scene, seed) units, a verdict per metric, a regression gate.
 
 Two result folders are compared only when they were made under the same protocol (suite, object-set
-content hash, scenes and seeds, noise tier, camera, executor, backend, grasp_bench and pybullet
-versions); anything else raises :class:`IncomparableResultsError` naming the field and both values.
+content hash, scenes and seeds, every protocol setting of RunConfig such as noise tier, camera,
+executor, backend, and the grasp_bench and pybullet versions); anything else raises
+:class:`IncomparableResultsError` naming the field and both values.
 
 The unit of resampling is one episode, identified by (scene, seed): both runs saw the same table
 layout, so the pair is kept together. Each resample draws units with replacement and recomputes every
@@ -21,13 +22,13 @@ seeds it takes to see a 10-point drop.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, read_rows
+from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, RunConfig, read_rows
 
 __all__ = [
     "METRICS", "BootstrapConfig", "Gate", "IncomparableResultsError", "ResultSet", "UnitCounts",
@@ -49,19 +50,22 @@ MIN_RELIABLE_UNITS = 25
 
 BETTER, WORSE, NO_DIFFERENCE, NOT_MEASURED = "better", "worse", "no detectable difference", "not measured"
 
-# Each protocol field that must agree, as (label, path in summary.json).
+# What describes the candidate rather than the protocol, or is checked on the rows themselves.
+_CANDIDATE_FIELDS = {"policy", "policy_options", "checkpoint", "seeds", "scenes"}
+# Every other RunConfig field is a protocol setting that must agree (new fields are covered without
+# an edit here; a summary written before a field existed is read with the field's default).
+_CONFIG_LABELS = {"noise": "noise tier", "executor_mode": "executor mode", "object_set": "pile object_set",
+                  "grip_force_n": "grip force (N)"}
 _PROTOCOL_FIELDS = (
     ("suite", ("config", "suite")),
     ("object_set", ("object_set", "name")),
     ("object_set content hash", ("object_set", "content_hash")),
-    ("noise tier", ("config", "noise")),
-    ("camera", ("config", "camera")),
-    ("executor mode", ("config", "executor_mode")),
-    ("backend", ("config", "backend")),
-    ("pile_size", ("config", "pile_size")),
+    *((_CONFIG_LABELS.get(f.name, f.name.replace("_", " ")), ("config", f.name))
+      for f in fields(RunConfig) if f.name not in _CANDIDATE_FIELDS | {"suite"}),
     ("grasp_bench version", ("versions", "grasp_bench")),
     ("pybullet version", ("versions", "pybullet")),
 )
+_CONFIG_DEFAULTS = {f.name: f.default for f in fields(RunConfig) if f.default is not MISSING}
 # Recorded but allowed to differ: reported as a warning (a new commit is what a PR gate compares).
 _WARN_FIELDS = (
     ("git commit", ("versions", "git_commit")),
@@ -221,6 +225,8 @@ def _lookup(summary: dict, keys: tuple[str, ...]):
     for key in keys:
         if not isinstance(value, dict):
             return None
+        if key not in value and keys[0] == "config":
+            return _CONFIG_DEFAULTS.get(key)
         value = value.get(key)
     return value
 

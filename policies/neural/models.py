@@ -146,11 +146,19 @@ class MultiHeadAttn(nn.Module):
 
     def forward(self, q, k, v):  # B x L x D each
         b = q.shape[0]
-        qh, kh, vh = (
-            lin(x).view(b, -1, self.nhead, self.head_dim).transpose(1, 2) for lin, x in zip(self.linears[:3], (q, k, v))
-        )
-        att = torch.softmax(qh @ kh.transpose(-1, -2) / math.sqrt(self.head_dim), dim=-1)
-        out = (self.dropout(att) @ vh).transpose(1, 2).reshape(b, -1, self.dim)
+        if q is k and k is v:  # self-attention (all uses here): one GEMM for the three projections
+            w = torch.cat([lin.weight for lin in self.linears[:3]], dim=0)
+            bias = torch.cat([lin.bias for lin in self.linears[:3]], dim=0)
+            q, k, v = F.linear(q, w, bias).split(self.dim, dim=-1)
+        else:
+            q, k, v = (lin(x) for lin, x in zip(self.linears[:3], (q, k, v)))
+        if self.nhead == 1:
+            att = torch.softmax(q @ k.transpose(-1, -2) / math.sqrt(self.head_dim), dim=-1)
+            out = self.dropout(att) @ v
+        else:
+            qh, kh, vh = (x.reshape(b, -1, self.nhead, self.head_dim).transpose(1, 2) for x in (q, k, v))
+            att = torch.softmax(qh @ kh.transpose(-1, -2) / math.sqrt(self.head_dim), dim=-1)
+            out = (self.dropout(att) @ vh).transpose(1, 2).reshape(b, -1, self.dim)
         return self.linears[3](out)
 
 
