@@ -24,9 +24,11 @@ print(hashlib.sha256(np.stack(s.poses).tobytes()).hexdigest())
 """
 
 
-def test_same_spec_gives_bit_identical_poses_in_fresh_processes():
+def test_same_spec_gives_bit_identical_poses_in_fresh_processes(tmp_path):
+    # cwd elsewhere: `python -c` puts the cwd on sys.path, and the checkout is not the installed package
     digests = {
-        subprocess.run([sys.executable, "-c", POSE_DIGEST], capture_output=True, text=True, check=True).stdout.split()[-1]
+        subprocess.run([sys.executable, "-c", POSE_DIGEST], capture_output=True, text=True, check=True,
+                       cwd=tmp_path).stdout.split()[-1]
         for _ in range(2)
     }
     assert len(digests) == 1
