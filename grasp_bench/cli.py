@@ -182,6 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_show)
     from grasp_bench.protocol.compare_cli import add_compare_parser
     add_compare_parser(sub)
+    from grasp_bench.simgraspnet.cli import add_dataset_parser, add_train_parser
+    add_dataset_parser(sub)
+    add_train_parser(sub)
     return parser
 
 

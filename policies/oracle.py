@@ -57,7 +57,7 @@ class OracleConfig:
     """Approach directions per contact pair (0 tilt, then alternating tilts about the closing axis)."""
     max_tilt_deg: float = 40.0
     """Largest approach tilt away from the most top-down direction, degrees."""
-    table_clearance: float = 0.0015
+    table_clearance: float = 0.0011
     """Lowest allowed fingertip corner above the table, metres."""
     collision_spacing: float = 0.002
     """Spacing of the surface points the gripper is tested against, metres (thinner than any finger)."""
@@ -70,6 +70,16 @@ class OracleConfig:
     """Grasps returned at most."""
     seed: int | None = None
     """Seed used until :meth:`OraclePolicy.reset` is called."""
+    max_closing_slope: float = 0.1
+    """Largest sine of the closing axis' angle to the table. Parallel pads close horizontally on a
+    round object's widest section whatever pair of contacts was sampled; a tilted axis only puts one
+    finger near the table and the other above the widest section (the slips of an earlier version)."""
+    flat_object_height: float = 0.01
+    """Objects lower than this (m) are grasped with straight-down approaches only."""
+    deep_grasps: bool = True
+    """Push the fingertips as far down as the table allows (up to half a pad length past the contacts).
+    Pads centred on the contacts of a round object often end above its widest section and squeeze it
+    out: with this off the oracle slipped on 31 of 141 delicate-suite attempts (seeds 0-4)."""
 
     def __post_init__(self) -> None:
         checks = {
@@ -81,6 +91,7 @@ class OracleConfig:
             "max_tilt_deg": 0 <= self.max_tilt_deg < 90,
             "collision_spacing": 0.0005 <= self.collision_spacing <= 0.01,
             "max_checked": self.max_checked >= 1,
+            "max_closing_slope": 0 < self.max_closing_slope <= 1,
             "top_k": self.top_k >= 1,
         }
         bad = [k for k, ok in checks.items() if not ok]
@@ -147,11 +158,22 @@ class OraclePolicy:
         cand = grasps_from_contact_pairs(
             p1, p2, self.geometry, tilt_angles(cfg.num_approaches, cfg.max_tilt_deg),
             width_margin_m=cfg.width_margin, max_width_m=cfg.max_width,
-            table_clearance_m=cfg.table_clearance, top_z=tops[obj],
+            table_clearance_m=cfg.table_clearance, top_z=tops[obj], max_closing_slope=cfg.max_closing_slope,
         )
         if len(cand) == 0:
             return GraspSet.empty()
         o = obj[cand.pair]
+        # A flat object (a key lying down) can be held only edge-on with the pad tips at the table: a
+        # tilted approach lowers the pads' corners by up to half the finger height and so keeps the
+        # tips millimetres above the object. Keep only straight-down approaches for such objects.
+        heights = tops - np.array([m.vertices[:, 2].min() for m in meshes])
+        upright = (heights[o] >= cfg.flat_object_height) | (cand.verticality >= np.cos(np.deg2rad(3.0)))
+        if not upright.all():
+            keep = np.flatnonzero(upright)
+            cand = type(cand)(**{f: getattr(cand, f)[keep] for f in cand.__dataclass_fields__})
+            o = o[keep]
+        if len(cand) == 0:
+            return GraspSet.empty()
         mid = ((p1 + p2) / 2)[cand.pair]
         com = np.stack([m.center_mass for m in meshes])[o]
         half = np.array([m.half_length for m in meshes])[o]
@@ -167,6 +189,9 @@ class OraclePolicy:
             rotations=cand.rotations[order], translations=cand.translations[order],
             heights=self.geometry.height_m, object_ids=ids,
         )
+
+        if cfg.deep_grasps:
+            world = self._deepen(world)
 
         cloud = np.concatenate([self._collision_points(m) for m in meshes])
         checker = GripperCollisionChecker(cloud, voxel_size=None, geometry=self.geometry, spacing_m=cfg.collision_spacing)
@@ -191,6 +216,17 @@ class OraclePolicy:
         log.debug("oracle: %d objects, %d pairs, %d candidates, %d collision-free kept", len(meshes), len(p1), len(cand), len(world))
         grasps = GraspSet(arr[chosen])
         return grasps.transformed(np.linalg.inv(np.asarray(observation.T_world_camera, dtype=np.float64)))
+
+    def _deepen(self, world: GraspSet) -> GraspSet:
+        """The same grasps with larger depths: fingertips lowered towards the table (keeping
+        ``table_clearance``), by at most half a pad length, so the pads span the object's height."""
+        cfg = self.config
+        down = np.clip(-world.rotations[:, 2, 0], 1e-3, None)
+        room = lowest_gripper_z(world, np.eye(4), self.geometry) - cfg.table_clearance
+        extra = np.clip(room / down, 0.0, self.geometry.pad_length_m / 2)
+        arr = world.array.copy()
+        arr[:, 3] += extra
+        return GraspSet(arr)
 
     # ------------------------------------------------------------------------------------------
     def _world_meshes(self, privileged: dict) -> list[_WorldMesh]:

@@ -1,0 +1,414 @@
+"""Training GSNet / EconomicGrasp / FineGrasp on a SimGraspNet dataset (research/grasp_models.md §3-§6).
+
+One step per scene view: sample the cloud, voxelise, run the backbone and ``graspable`` head, pick seeds
+(objectness argmax 1 and graspness > 0.1 on the *predicted* maps, as GSNet trains; while the network is
+still too untrained to give ``num_seeds // 4`` such points the ground-truth object points with label
+graspness > 0.1 are used instead), furthest-point sample them, sample one view per seed from the
+min-max-normalised predicted view scores (GSNet/ECO ``ApproachNet`` in training), then the family's head.
+
+Seed labels: each seed takes its nearest label point (all objects, camera frame) and counts as labelled
+when that point is within 5 mm (ECO ``process_grasp_labels``). Label views are rotated into the camera by
+nearest-view matching; in-plane angle indices are reused as they are (the approximation GSNet and ECO make).
+
+Losses: GSNet: 1 CE(objectness) + 10 SmoothL1(graspness, object points) + 100 SmoothL1(view) + 15
+SmoothL1(score, log-normalised mu of the chosen view) + 10 SmoothL1(width x 10 where the label score > 0).
+ECO / FineGrasp: objectness 1, graspness 10, view 100, CE angle (13) 1, CE depth (5) 1, CE score class
+(floor(s x 10 / 2)) 1, SmoothL1 width x 10 10.
+
+Schedules (per-step LambdaLR on the fractional epoch): GSNet lr 1e-3 x 0.95^epoch; EconomicGrasp lr 1e-3
+cosine ``(cos(pi e / E) + 1) / 2``; FineGrasp lr 0.008, weight decay 1e-5, one epoch of linear warm-up then
+cosine, gradient clipping at norm 10. All use Adam.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy.spatial import cKDTree
+
+from grasp_bench.errors import ConfigError
+from grasp_bench.pointcloud import transform_points
+from grasp_bench.policies.neural.backbone import torch_threads, voxelize
+from grasp_bench.policies.neural.ops import furthest_point_sample, grasp_views, viewpoint_to_matrix
+from grasp_bench.simgraspnet.labels import ObjectLabels
+
+__all__ = ["TrainConfig", "SimGraspNetDataset", "train", "training_loss"]
+
+log = logging.getLogger(__name__)
+
+GRASPNESS_THRESHOLD = 0.1
+LABEL_RADIUS_M = 0.005  # ECO valid_mask: seed within 5 mm of its label point
+ECO_NUM_ANGLE_CLASSES, ECO_NUM_DEPTH_CLASSES, ECO_NUM_SCORE_CLASSES = 13, 5, 6
+
+# Per family: (lr, weight decay, schedule, grad clip) from each paper's released training config.
+PAPER_SCHEDULES = {
+    "gsnet": (1e-3, 0.0, "exponential", None),
+    "economicgrasp": (1e-3, 0.0, "cosine", None),
+    "finegrasp": (8e-3, 1e-5, "warmup_cosine", 10.0),
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings; ``None`` fields take the family's paper value (PAPER_SCHEDULES)."""
+
+    model: str = "gsnet"
+    """gsnet, economicgrasp or finegrasp."""
+    epochs: int = 10
+    """Passes over the dataset's views."""
+    batch_size: int = 4
+    """Views whose losses are summed per optimiser step."""
+    lr: float | None = None
+    """Adam learning rate."""
+    weight_decay: float | None = None
+    """Adam weight decay."""
+    schedule: str | None = None
+    """exponential (0.95^epoch), cosine, or warmup_cosine (1 epoch linear warm-up)."""
+    grad_clip: float | None = None
+    """Gradient norm clip; None: the family's value (FineGrasp 10, else off)."""
+    graspness: str = "scene"
+    """Graspness target: scene (GSNet min-max) or instance (FineGrasp instance-level)."""
+    num_points: int = 20000
+    """Points sampled per view (GSNet 15k, ECO/FineGrasp 20k; a few thousand on CPU)."""
+    num_seeds: int = 1024
+    """Seeds per view (M_POINT 1024; fewer on CPU)."""
+    seed: int = 0
+    """Seed of point sampling, view sampling and the initial weights."""
+    device: str = "cpu"
+    """torch device."""
+
+    def __post_init__(self) -> None:
+        if self.model not in PAPER_SCHEDULES:
+            raise ConfigError(f"--model must be one of {', '.join(PAPER_SCHEDULES)}, got {self.model!r}")
+        if self.graspness not in ("scene", "instance"):
+            raise ConfigError(f"--graspness must be scene or instance, got {self.graspness!r}")
+        if self.schedule is not None and self.schedule not in ("exponential", "cosine", "warmup_cosine"):
+            raise ConfigError(f"unknown schedule {self.schedule!r}; exponential, cosine or warmup_cosine")
+        for name in ("epochs", "batch_size", "num_points", "num_seeds"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"TrainConfig.{name} must be >= 1")
+
+    def resolved(self) -> TrainConfig:
+        lr, wd, schedule, clip = PAPER_SCHEDULES[self.model]
+        return replace(self, lr=self.lr if self.lr is not None else lr,
+                       weight_decay=self.weight_decay if self.weight_decay is not None else wd,
+                       schedule=self.schedule or schedule, grad_clip=self.grad_clip if self.grad_clip is not None else clip)
+
+
+def lr_factor(schedule: str, epoch: float, epochs: int) -> float:
+    """Learning-rate multiplier at fractional ``epoch``."""
+    if schedule == "exponential":
+        return 0.95 ** math.floor(epoch)
+    if schedule == "cosine":
+        return (math.cos(math.pi * epoch / epochs) + 1.0) / 2.0
+    warm = 1.0
+    if epoch < warm:
+        return max(epoch / warm, 1e-3)
+    return (math.cos(math.pi * (epoch - warm) / max(epochs - warm, 1e-9)) + 1.0) / 2.0
+
+
+# ---------------------------------------------------------------------------------------------------
+# Data
+# ---------------------------------------------------------------------------------------------------
+class _Scene:
+    """Everything of one scene the seed labels need, in object frames."""
+
+    def __init__(self, folder: Path, label_dir: Path, label_cache: dict) -> None:
+        meta = json.loads((folder / "scene.json").read_text())
+        data = np.load(folder / "scene.npz")
+        self.poses = data["poses_world"]
+        self.objects = []
+        for i, fname in enumerate(meta["label_files"]):
+            if fname not in label_cache:
+                label_cache[fname] = ObjectLabels.load(label_dir / fname)
+            lab = label_cache[fname]
+            coll = np.unpackbits(data[f"collision_{i}"])[: lab.scores.size].reshape(lab.scores.shape).astype(bool)
+            self.objects.append({
+                "labels": lab, "collision": coll,
+                "view_graspness": data[f"view_graspness_{i}"].astype(np.float32),
+                **{k: data[f"{k}_{i}"] for k in ("eco_angle", "eco_depth", "eco_score", "eco_width")},
+            })
+
+
+class SimGraspNetDataset:
+    """The views of a SimGraspNet folder (``dataset make``), loaded lazily; scenes and labels cached."""
+
+    def __init__(self, root: Path | str) -> None:
+        self.root = Path(root)
+        meta_path = self.root / "dataset.json"
+        if not meta_path.exists():
+            raise ConfigError(f"{self.root} is not a SimGraspNet dataset (no dataset.json); make one with "
+                              "`grasp-bench dataset make --out DIR`")
+        self.meta = json.loads(meta_path.read_text())
+        self.items = []
+        for name in self.meta["scenes"]:
+            for view in sorted((self.root / "scenes" / name / "views").glob("*.npz")):
+                self.items.append((name, view))
+        if not self.items:
+            raise ConfigError(f"{self.root} holds no views")
+        self._scenes: dict = {}
+        self._labels: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def scene(self, name: str) -> _Scene:
+        if name not in self._scenes:
+            self._scenes[name] = _Scene(self.root / "scenes" / name, self.root / "labels", self._labels)
+        return self._scenes[name]
+
+    def sample(self, index: int, num_points: int, graspness: str, rng: np.random.Generator) -> dict:
+        name, path = self.items[index]
+        with np.load(path) as v:
+            pts, seg = v["points"], v["segmentation"].astype(np.int64)
+            g = v["graspness_instance" if graspness == "instance" else "graspness_scene"]
+            T_wc = v["T_world_camera"]
+        n = len(pts)
+        idx = rng.choice(n, num_points, replace=False) if n >= num_points else np.concatenate(
+            [np.arange(n), rng.choice(n, num_points - n, replace=True)])
+        return {"points": pts[idx], "objectness": (seg[idx] > 0).astype(np.int64), "graspness": g[idx].astype(np.float32),
+                "scene": self.scene(name), "T_world_camera": T_wc}
+
+
+_VIEWS = grasp_views(300).astype(np.float64)
+
+
+def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> dict:
+    """Labels of each seed (nearest label point) for its chosen view, in the camera frame."""
+    scene: _Scene = sample["scene"]
+    T_cw = np.linalg.inv(sample["T_world_camera"])
+    cam_pts, owner, local = [], [], []
+    perms = []
+    for i, (obj, T_wo) in enumerate(zip(scene.objects, scene.poses)):
+        T_co = T_cw @ T_wo
+        cam_pts.append(transform_points(T_co, obj["labels"].points.astype(np.float64)))
+        owner.append(np.full(len(obj["labels"].points), i))
+        local.append(np.arange(len(obj["labels"].points)))
+        # camera template view t -> the object-frame view nearest to R_co^T t
+        perms.append(np.argmax((_VIEWS @ T_co[:3, :3]) @ _VIEWS.T, axis=1))
+    cam_pts, owner, local = np.concatenate(cam_pts), np.concatenate(owner), np.concatenate(local)
+    dist, nn = cKDTree(cam_pts).query(seed_xyz, k=1)
+    m = len(seed_xyz)
+    out = {"valid": dist < LABEL_RADIUS_M, "view": np.zeros((m, 300), np.float32),
+           "mu": np.zeros((m, 12, 4), np.float32), "width": np.zeros((m, 12, 4), np.float32),
+           "collision": np.ones((m, 12, 4), bool), "eco_angle": np.full(m, 12), "eco_depth": np.full(m, 4),
+           "eco_score": np.zeros(m, np.float32), "eco_width": np.full(m, 0.1, np.float32)}
+    for i, obj in enumerate(scene.objects):
+        sel = np.nonzero(owner[nn] == i)[0]
+        if len(sel) == 0:
+            continue
+        p = local[nn[sel]]
+        perm = perms[i]
+        out["view"][sel] = obj["view_graspness"][p][:, perm]
+        v = perm[view_idx[sel]]
+        out["mu"][sel] = obj["labels"].scores[p, v]
+        out["width"][sel] = obj["labels"].widths[p, v]
+        out["collision"][sel] = obj["collision"][p, v]
+        for k in ("eco_angle", "eco_depth", "eco_score", "eco_width"):
+            out[k][sel] = obj[k][p, v]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# Forward and losses
+# ---------------------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def _spconv_cpu_backward():
+    """spconv 2.3.8's ``indice_conv_backward`` (spconv/pytorch/ops.py) asks for the current CUDA stream
+    even for CPU tensors, which raises on a CPU-only torch. The stream handle is unused by the CPU
+    kernels, so while training on a machine without CUDA it is replaced by 0 (the default stream)."""
+    import spconv.pytorch.ops as sp_ops
+
+    if torch.cuda.is_available():
+        yield
+        return
+    original = sp_ops.get_current_stream
+    sp_ops.get_current_stream = lambda: 0
+    try:
+        yield
+    finally:
+        sp_ops.get_current_stream = original
+
+
+def _backbone(model, features: torch.Tensor, voxels) -> torch.Tensor:
+    return model.backbone(features, voxels)
+
+
+def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Generator) -> tuple[torch.Tensor, dict]:
+    """Total loss and its parts (floats) for one view; the model must be in train mode."""
+    dev = torch.device(config.device)
+    points_np = sample["points"]
+    voxels = voxelize(points_np, 0.005)
+    points = torch.from_numpy(points_np).to(dev)
+    feats = _backbone(model, torch.ones(len(voxels.indices), 3, device=dev), voxels)
+    feats = feats[torch.from_numpy(voxels.inverse).to(dev)].T.unsqueeze(0)  # 1 x 512 x N
+    g = model.graspable(feats)[0]
+    obj_label = torch.from_numpy(sample["objectness"]).to(dev)
+    gr_label = torch.from_numpy(sample["graspness"]).to(dev)
+    losses = {"objectness": F.cross_entropy(g[:2].T, obj_label)}
+    objm = obj_label > 0
+    losses["graspness"] = F.smooth_l1_loss(g[2][objm], gr_label[objm]) if objm.any() else g[2].sum() * 0
+
+    with torch.no_grad():
+        mask = (torch.argmax(g[:2], dim=0) == 1) & (g[2] > GRASPNESS_THRESHOLD)
+        if int(mask.sum()) < max(1, config.num_seeds // 4):
+            mask = objm & (gr_label > GRASPNESS_THRESHOLD)
+        if not mask.any():
+            mask = objm if objm.any() else torch.ones_like(objm)
+    cand = torch.nonzero(mask, as_tuple=True)[0]
+    pick = cand[furthest_point_sample(points[cand].cpu(), config.num_seeds).to(dev)]
+    seed_xyz = points[pick]
+    seed_feat = feats[0][:, pick]
+    res, view_score = getattr(model, model.view_attr)(seed_feat.unsqueeze(0))
+    vs = view_score[0].T.detach()  # M x 300
+    vs = (vs - vs.min(dim=1, keepdim=True).values) / (vs.max(dim=1, keepdim=True).values - vs.min(dim=1, keepdim=True).values + 1e-8)
+    view_idx = torch.multinomial(vs + 1e-8, 1, generator=generator).squeeze(1)
+    labels = _seed_labels(sample, seed_xyz.detach().cpu().double().numpy(), view_idx.cpu().numpy())
+    losses["view"] = F.smooth_l1_loss(view_score[0].T, torch.from_numpy(labels["view"]).to(dev))
+    template = model.template_views.to(dev)
+    vp_rot = viewpoint_to_matrix(-template[view_idx], torch.zeros(len(view_idx), device=dev))
+    head = model._grasp_features(seed_xyz, seed_feat + res[0], vp_rot)
+    valid = torch.from_numpy(labels["valid"]).to(dev)
+    if model.family == "gsnet":
+        mu = torch.from_numpy(labels["mu"]).to(dev)
+        width = torch.from_numpy(labels["width"]).to(dev)
+        pos = (mu > 0) & (width <= 0.1) & ~torch.from_numpy(labels["collision"]).to(dev) & valid[:, None, None]
+        score = torch.zeros_like(mu)
+        if pos.any():  # GSNet match_grasp_view_and_label: log(u_max / u) / log(u_max / u_min)
+            u_max, u_min = mu[pos].max(), mu[pos].min()
+            score[pos] = torch.log(u_max / mu[pos]) / (torch.log(u_max / u_min) + 1e-6)
+        pred_s = head["score"].permute(2, 0, 1)  # M x A x D
+        pred_w = head["width"].permute(2, 0, 1)
+        losses["score"] = F.smooth_l1_loss(pred_s, score)
+        wm = score > 0
+        losses["width"] = F.smooth_l1_loss(pred_w[wm], width[wm] * 10) if wm.any() else pred_w.sum() * 0
+        weights = {"objectness": 1, "graspness": 10, "view": 100, "score": 15, "width": 10}
+    else:
+        angle = torch.from_numpy(labels["eco_angle"].astype(np.int64)).to(dev)
+        depth = torch.from_numpy(labels["eco_depth"].astype(np.int64)).to(dev)
+        s = torch.from_numpy(labels["eco_score"].astype(np.float32)).to(dev)
+        w = torch.from_numpy(labels["eco_width"].astype(np.float32)).to(dev)
+        s_cls = torch.clamp(torch.floor(s * 10 / 2), 0, ECO_NUM_SCORE_CLASSES - 1).long()
+        zero = head["angle"].sum() * 0
+        if valid.any():
+            losses["angle"] = F.cross_entropy(head["angle"].T[valid], angle[valid])
+            losses["depth"] = F.cross_entropy(head["depth"].T[valid], depth[valid])
+            losses["score"] = F.cross_entropy(head["score"].T[valid], s_cls[valid])
+            wm = valid & (s > 0)
+            losses["width"] = F.smooth_l1_loss(head["width"][0][wm], w[wm] * 10) if wm.any() else zero
+        else:
+            losses.update(angle=zero, depth=zero, score=zero, width=zero)
+        weights = {"objectness": 1, "graspness": 10, "view": 100, "angle": 1, "depth": 1, "score": 1, "width": 10}
+    total = sum(weights[k] * v for k, v in losses.items())
+    parts = {k: float(v.detach()) for k, v in losses.items()}
+    parts["labelled_seeds"] = float(valid.float().mean())
+    return total, parts
+
+
+# ---------------------------------------------------------------------------------------------------
+# Loop
+# ---------------------------------------------------------------------------------------------------
+def _state_path(ckpt: Path) -> Path:
+    return ckpt.with_name(ckpt.name + ".train_state.pt")
+
+
+def log_path(ckpt: Path) -> Path:
+    """Where the loss rows of a run go (JSONL beside the checkpoint)."""
+    return ckpt.with_name(ckpt.name + ".losses.jsonl")
+
+
+def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool = False, progress: bool = False,
+          max_steps: int | None = None) -> dict:
+    """Train and write ``out`` (official key layout, via ``save_checkpoint``) after every epoch, the optimiser
+    state beside it (``out.train_state.pt``) and one JSON row per step to ``out.losses.jsonl``. ``resume``
+    continues from both files. ``max_steps`` stops early (tests, benchmarks). Returns a summary dict."""
+    from tqdm import tqdm
+
+    from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint
+    from grasp_bench.policies.neural.models import build_model
+
+    cfg = config.resolved()
+    out = Path(out)
+    dataset = SimGraspNetDataset(data)
+    torch.manual_seed(cfg.seed)
+    start_epoch, step = 0, 0
+    if resume:
+        state_file = _state_path(out)
+        if not (out.exists() and state_file.exists()):
+            raise ConfigError(f"--resume needs {out} and {state_file}; train without --resume first")
+        model = load_model(out, family=cfg.model)
+        state = torch.load(state_file, weights_only=False)
+    else:
+        model, state = build_model(cfg.model), None
+    model.to(cfg.device).train()
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = math.ceil(len(dataset) / cfg.batch_size)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(cfg.schedule, s / steps_per_epoch, cfg.epochs))
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    if state is not None:
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        start_epoch, step = int(state["epoch"]), int(state["step"])
+        rng.bit_generator.state = state["numpy_rng"]
+        gen.set_state(state["torch_rng"])
+    log_file = log_path(out)
+    log_file.parent.mkdir(parents=True, exist_ok=True)
+    mode = "a" if resume else "w"
+    t0, n_steps, last = time.perf_counter(), 0, {}
+    threads = torch.get_num_threads()
+    with open(log_file, mode) as fh:
+        for epoch in range(start_epoch, cfg.epochs):
+            order = rng.permutation(len(dataset))
+            bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
+            stopped = False
+            for b in bar:
+                opt.zero_grad(set_to_none=True)
+                agg: dict = {}
+                batch = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
+                total_v = 0.0
+                for i in batch:
+                    sample = dataset.sample(int(i), cfg.num_points, cfg.graspness, rng)
+                    with _spconv_cpu_backward(), torch_threads(1) if cfg.device == "cpu" else contextlib.nullcontext():
+                        loss, parts = training_loss(model, sample, cfg, gen)
+                        (loss / len(batch)).backward()
+                    total_v += float(loss.detach()) / len(batch)
+                    for k, v in parts.items():
+                        agg[k] = agg.get(k, 0.0) + v / len(batch)
+                if cfg.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                lr = opt.param_groups[0]["lr"]
+                opt.step()
+                sched.step()
+                step += 1
+                n_steps += 1
+                last = {"epoch": epoch, "step": step, "lr": lr, "loss": total_v, **agg}
+                fh.write(json.dumps(last) + "\n")
+                fh.flush()
+                bar.set_postfix(loss=f"{total_v:.3f}")
+                if max_steps is not None and n_steps >= max_steps:
+                    stopped = True
+                    break
+            # An epoch cut short by max_steps is rerun from its start on --resume.
+            finished = not stopped or b == steps_per_epoch - 1
+            next_epoch = epoch + 1 if finished else epoch
+            save_checkpoint(model, out, epoch=next_epoch, family=cfg.model)
+            torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": next_epoch,
+                        "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": gen.get_state(),
+                        "config": asdict(cfg)}, _state_path(out))
+            if stopped:
+                break
+    torch.set_num_threads(threads)
+    elapsed = time.perf_counter() - t0
+    return {"steps": n_steps, "seconds": elapsed, "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
+            "last": last, "checkpoint": str(out), "log": str(log_file)}

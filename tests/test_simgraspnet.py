@@ -1,0 +1,139 @@
+"""SimGraspNet: force-closure labels, graspness normalisation, scene data and training."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from grasp_bench.simgraspnet.labels import (
+    LabelConfig, compute_object_labels, evaluate_grasps, gripper_collision, load_or_compute_labels,
+)
+from grasp_bench.simgraspnet.scenes import SceneDataConfig, make_dataset, normalize_instance, normalize_scene
+
+BOX = trimesh.creation.box(extents=(0.03, 0.05, 0.05))
+
+
+def test_box_across_parallel_faces_closes_at_lowest_friction():
+    # Centre on the +x face, closing along the face normal: antipodal contacts on the two x faces.
+    score, width = evaluate_grasps(BOX, np.array([[0.015, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
+    assert score[0] == pytest.approx(0.2)
+    assert width[0] == pytest.approx(0.06, abs=1e-6)  # symmetric opening about the surface point
+
+
+def test_box_closing_at_30_degrees_needs_tan_30():
+    c = np.array([[0.0, 0.0, 0.0]])
+    score, _ = evaluate_grasps(BOX, c, np.array([[math.cos(math.pi / 6), math.sin(math.pi / 6), 0.0]]))
+    assert score[0] == pytest.approx(0.6)  # tan 30 deg = 0.577 -> the next listed coefficient
+
+
+@pytest.mark.parametrize("polar_deg, expected", [(80.0, 0.2), (50.0, 1.0), (30.0, -1.0)])
+def test_sphere_chord_needs_friction_of_its_contact_angle(polar_deg, expected):
+    # A chord parallel to x at height r cos(a): both normals are 90 - a off the chord, so mu >= tan(90 - a).
+    # Near the pole (a = 30 deg) the contacts are far from antipodal: not force-closure even at mu 1.2.
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.02)
+    a = math.radians(polar_deg)
+    score, _ = evaluate_grasps(sphere, np.array([[0.02 * math.sin(a), 0.0, 0.02 * math.cos(a)]]),
+                               np.array([[1.0, 0.0, 0.0]]))
+    assert score[0] == pytest.approx(expected)
+
+
+def test_object_wider_than_the_gripper_is_not_a_grasp():
+    big = trimesh.creation.box(extents=(0.2, 0.05, 0.05))
+    score, width = evaluate_grasps(big, np.array([[0.1, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
+    assert score[0] == 0 and width[0] == 0
+
+
+def test_gripper_collision_regions():
+    R = torch.eye(3, dtype=torch.float64)[None]  # approach +x, closing +y
+    c = torch.zeros(1, 3, dtype=torch.float64)
+    w = torch.tensor([0.04], dtype=torch.float64)
+    between = torch.tensor([[0.005, 0.0, 0.0]], dtype=torch.float64)  # between the fingers
+    finger = torch.tensor([[0.005, 0.025, 0.0]], dtype=torch.float64)  # inside the +y finger
+    # 10 cm behind the centre: inside the plate + approach box (x in (d - 0.12, d - 0.06]) at depth 1 cm,
+    # beyond it at depth 4 cm.
+    palm = torch.tensor([[-0.10, 0.0, 0.0]], dtype=torch.float64)
+    assert not gripper_collision(between, c, R, w).any()
+    assert gripper_collision(finger, c, R, w).all()
+    hit = gripper_collision(palm, c, R, w)[0]
+    assert hit[0] and not hit[3]
+
+
+def test_labels_are_reproducible_and_cached(tmp_path):
+    cfg = LabelConfig(num_points=4)
+    a = compute_object_labels(BOX, cfg)
+    b = compute_object_labels(BOX, cfg)
+    assert a.scores.shape == (4, 300, 12, 4)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.scores, b.scores)
+    np.testing.assert_array_equal(a.widths, b.widths)
+    assert (a.scores > 0).any()
+    mesh_path = tmp_path / "box.obj"
+    BOX.export(mesh_path)
+    first, path = load_or_compute_labels(mesh_path, tmp_path / "cache", cfg)
+    again, path2 = load_or_compute_labels(mesh_path, tmp_path / "cache", cfg)
+    assert path == path2 and path.exists()
+    np.testing.assert_array_equal(first.scores, again.scores)
+    _, other = load_or_compute_labels(mesh_path, tmp_path / "cache", LabelConfig(num_points=5))
+    assert other != path  # the parameters are part of the key
+
+
+def test_instance_normalisation_lifts_small_objects_to_one():
+    rng = np.random.default_rng(0)
+    seg = np.repeat([0, 1, 2], [100, 400, 50])
+    raw = np.concatenate([rng.uniform(0, 0.02, 100), rng.uniform(0.0, 0.5, 400), rng.uniform(0.0, 0.04, 50)])
+    scene, inst = normalize_scene(raw), normalize_instance(raw, seg)
+    assert inst[seg == 1].max() == pytest.approx(1.0) and inst[seg == 2].max() == pytest.approx(1.0)
+    assert scene[seg == 2].max() < 0.1  # the small object falls under GSNet's 0.1 threshold
+    assert scene.max() == pytest.approx(1.0)
+    no_grasp = np.where(seg == 2, 0.0, raw)
+    assert normalize_instance(no_grasp, seg)[seg == 2].max() == 0.0
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("simgraspnet")
+    cfg = SceneDataConfig(num_scenes=1, num_views=1, objects_per_scene=2, labels=LabelConfig(num_points=48))
+    make_dataset(root, cfg)
+    return root
+
+
+def test_scene_view_files(tiny_dataset):
+    view = np.load(tiny_dataset / "scenes" / "scene_0000" / "views" / "0000.npz")
+    seg, gi, gs = view["segmentation"], view["graspness_instance"], view["graspness_scene"]
+    assert view["points"].shape == (len(seg), 3) and len(gi) == len(gs) == len(seg)
+    scene = np.load(tiny_dataset / "scenes" / "scene_0000" / "scene.npz")
+    assert scene["view_graspness_0"].shape == (48, 300) and scene["eco_angle_0"].max() <= 12
+    for obj in np.unique(seg[seg > 0]):
+        if gs[seg == obj].max() > 0:
+            assert gi[seg == obj].max() == pytest.approx(1.0)
+
+
+def test_training_reduces_loss_resumes_and_reloads(tiny_dataset, tmp_path):
+    from grasp_bench.policies.neural.backbone import voxelize
+    from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    ckpt = tmp_path / "gsnet.tar"
+    cfg = TrainConfig(model="gsnet", epochs=10, batch_size=1, num_points=1500, num_seeds=32, lr=1e-3)
+    train(tiny_dataset, ckpt, cfg, max_steps=4)
+    train(tiny_dataset, ckpt, cfg, resume=True)
+    rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
+    assert [r["step"] for r in rows] == list(range(1, 11))  # resumed where it stopped
+    losses = [r["loss"] for r in rows]
+    assert np.mean(losses[-3:]) < np.mean(losses[:3])
+
+    model = load_model(ckpt, family="gsnet")
+    save_checkpoint(model, tmp_path / "again.tar")
+    again = load_model(tmp_path / "again.tar")
+    pts = np.random.default_rng(0).uniform(-0.05, 0.05, (800, 3)).astype(np.float32) + np.float32([0, 0, 0.5])
+    vox = voxelize(pts)
+    with torch.inference_mode():
+        fa = model.backbone(torch.ones(len(vox.indices), 3), vox)
+        fb = again.backbone(torch.ones(len(vox.indices), 3), vox)
+        ga, gb = model.graspable(fa.T[None]), again.graspable(fb.T[None])
+    torch.testing.assert_close(ga, gb, rtol=0, atol=0)
