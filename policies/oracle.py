@@ -77,7 +77,7 @@ class OracleConfig:
     flat_object_height: float = 0.01
     """Objects lower than this (m) are grasped with straight-down approaches only."""
     deep_grasps: bool = True
-    """Push the fingertips as far down as the table allows (up to half a pad length past the contacts).
+    """Push the fingertips as far down as the table allows (up to about half a pad past the contacts).
     Pads centred on the contacts of a round object often end above its widest section and squeeze it
     out: with this off the oracle slipped on 31 of 141 delicate-suite attempts (seeds 0-4)."""
 
@@ -223,7 +223,8 @@ class OraclePolicy:
         cfg = self.config
         down = np.clip(-world.rotations[:, 2, 0], 1e-3, None)
         room = lowest_gripper_z(world, np.eye(4), self.geometry) - cfg.table_clearance
-        extra = np.clip(room / down, 0.0, self.geometry.pad_length_m / 2)
+        # 2 mm short of half a pad: the contacts stay on the pad, not at its back edge.
+        extra = np.clip(room / down, 0.0, self.geometry.pad_length_m / 2 - 0.002)
         arr = world.array.copy()
         arr[:, 3] += extra
         return GraspSet(arr)

@@ -19,7 +19,7 @@ from grasp_bench.observation import CameraIntrinsics, Observation
 from grasp_bench.pointcloud import FRANKA_HAND
 from grasp_bench.policies.antipodal import AntipodalConfig, AntipodalPolicy
 from grasp_bench.policies.base import Policy
-from grasp_bench.policies.oracle import OraclePolicy
+from grasp_bench.policies.oracle import OracleConfig, OraclePolicy
 from grasp_bench.policies.random_policy import RandomConfig, RandomPolicy
 from grasp_bench.policies.registry import available_policies, make_policy
 
@@ -246,9 +246,10 @@ def test_random_returns_the_requested_count_and_is_seeded(two_objects):
 
 
 # -- oracle --------------------------------------------------------------------------------------------
-def test_oracle_grasps_are_collision_free_and_close_across_the_object(tight_pair):
+@pytest.mark.parametrize("seed", range(6))
+def test_oracle_grasps_are_collision_free_and_close_across_the_object(tight_pair, seed):
     obs, T_box, T_cyl = tight_pair
-    g = OraclePolicy().plan(obs)
+    g = OraclePolicy(OracleConfig(seed=seed)).plan(obs)
     assert len(g) >= 10
     g.validate()
     assert set(np.unique(g.object_ids)) <= {3.0, 5.0}
