@@ -254,7 +254,15 @@ def render_markdown(columns: Sequence[tuple[str, dict]]) -> str:
     cfgs = [s["config"] for _, s in columns]
     seeds = sorted({x for c in cfgs for x in c["seeds"]})
     header = (f"Suite `{cfgs[0]['suite']}`, seeds {seeds}, noise `{cfgs[0]['noise']}`, "
-              f"camera `{cfgs[0]['camera']}`, executor `{cfgs[0]['executor_mode']}`, backend `{cfgs[0]['backend']}`.\n\n")
+              f"camera `{cfgs[0]['camera']}`, executor `{cfgs[0]['executor_mode']}`, backend `{cfgs[0]['backend']}`.\n")
+    made = sorted({
+        (s.get("versions", {}).get("grasp_bench"), s.get("versions", {}).get("pybullet"),
+         (s.get("object_set") or {}).get("content_hash", "")[:12])
+        for _, s in columns if "versions" in s
+    })
+    for version, pybullet_version, object_hash in made:
+        header += f"grasp-bench {version}, pybullet {pybullet_version}, object set sha256 {object_hash}.\n"
+    header += "\n"
     return header + results_table(pairs) + "\nAttempt outcomes:\n\n" + outcome_table(pairs)
 
 
