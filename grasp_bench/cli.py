@@ -46,8 +46,6 @@ def _policy_args(pairs: list[str]) -> dict[str, str]:
 
 # -- commands --------------------------------------------------------------------------------------
 def cmd_scene(args) -> int:
-    import numpy as np
-
     from grasp_bench.scene.preview import write_scene_files
 
     out = write_scene_files(args.suite, args.scene, args.seed, args.noise, args.camera, Path(args.out))

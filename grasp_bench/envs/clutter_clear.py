@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from grasp_bench.errors import ConfigError, GraspBenchError
-from grasp_bench.grasp import GRASP_ARRAY_LEN, GraspSet
+from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.outcome import AttemptResult, Outcome
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grasp_bench.errors import ConfigError, GraspBenchError
+from grasp_bench.errors import ConfigError
 from grasp_bench.protocol.metrics import SIZE_CLASSES, compute_metrics
 from grasp_bench.protocol.provenance import file_sha256, versions
 from grasp_bench.protocol.tables import outcome_table, results_table

@@ -10,7 +10,7 @@ import numpy as np
 import pybullet
 
 from grasp_bench.robot.description import RobotDescription
-from grasp_bench.sim.pybullet_world import PyBulletWorld, pose_to_matrix
+from grasp_bench.sim.pybullet_world import PyBulletWorld, matrix_to_pose, pose_to_matrix
 
 FINGER_FRICTION = 1.0
 """Lateral friction of the rubber pads (robot_sim.md §3.3: 1.0; the Gazebo FR3 uses 1.13)."""
@@ -28,8 +28,6 @@ class PyBulletRobot:
         self.description = description
         c = world.client
         base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, dtype=float)
-        from grasp_bench.sim.pybullet_world import matrix_to_pose
-
         position, quaternion = matrix_to_pose(base)
         self.T_world_base = base
         self.body_id = c.loadURDF(

@@ -166,11 +166,6 @@ class PyBulletWorld:
     def object_poses(self) -> dict[int, np.ndarray]:
         return {i: self.object_pose(i) for i in self.object_indices}
 
-    def object_speed(self, index: int) -> tuple[float, float]:
-        """Linear (m/s) and angular (rad/s) speed of an object."""
-        lin, ang = self.client.getBaseVelocity(self._objects[index].body_id)
-        return float(np.linalg.norm(lin)), float(np.linalg.norm(ang))
-
     def object_aabb(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = self.client.getAABB(self._objects[index].body_id)
         return np.asarray(lo), np.asarray(hi)

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from grasp_bench.errors import ConfigError
 from grasp_bench.pointcloud import GRASPNET_GRIPPER, WorkspaceBox, depth_to_points, transform_points
 from grasp_bench.simgraspnet.labels import (
-    DEPTHS_M, NUM_ANGLES, NUM_VIEWS, LabelConfig, ObjectLabels, collision_points, grasp_rotations,
+    DEPTHS_M, NUM_ANGLES, LabelConfig, ObjectLabels, collision_points, grasp_rotations,
     gripper_collision, load_or_compute_labels,
 )
 
