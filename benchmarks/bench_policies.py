@@ -28,16 +28,9 @@ TARGET_S = 1.5  # DESIGN.md performance budget: one neural policy call, 20k poin
 
 
 def _observation():
-    import gymnasium as gym
+    from grasp_bench.envs.clutter_clear import scene_observation
 
-    import grasp_bench  # noqa: F401  (registers the envs)
-
-    env = gym.make("ClutterClear-Delicate-v0")
-    try:
-        env.reset(seed=0, options={"scene": 0})
-        return env.unwrapped.observation_dataclass()
-    finally:
-        env.close()
+    return scene_observation(scene=0, seed=0)
 
 
 def _model(family: str):

@@ -48,3 +48,19 @@ class GroundTruthTopDownPolicy:
             return GraspSet.empty()
         world = GraspSet(np.concatenate(rows))
         return world.transformed(np.linalg.inv(observation.T_world_camera)).sorted()
+
+
+def write_plugin_distribution(root, package: str, entry_name: str, class_name: str, source: str) -> None:
+    """Lay out, under ``root``, what ``pip install`` of a lab's policy package leaves: the package
+    (``source`` as its ``__init__.py``) and a dist-info folder declaring ``entry_name`` in the
+    ``grasp_bench.policies`` group. Put ``root`` on sys.path to "install" it."""
+    import textwrap
+    from pathlib import Path
+
+    root = Path(root)
+    (root / package).mkdir()
+    (root / package / "__init__.py").write_text(textwrap.dedent(source))
+    dist = root / f"{package}-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {package.replace('_', '-')}\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[grasp_bench.policies]\n{entry_name} = {package}:{class_name}\n")

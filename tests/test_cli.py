@@ -3,12 +3,12 @@
 import json
 import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
 
 from grasp_bench.cli import main
+from helpers import write_plugin_distribution
 
 
 def test_scene_writes_what_the_camera_sees(tmp_path, capsys):
@@ -71,20 +71,14 @@ def test_bad_seeds_are_a_usage_error(capsys):
 
 def test_list_shows_builtins_and_an_installed_plugin(tmp_path):
     # A lab's policy package, installed as a distribution with an entry point, and nothing else.
-    pkg = tmp_path / "labpolicy"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text(textwrap.dedent("""
+    write_plugin_distribution(tmp_path, "labpolicy", "lab", "LabPolicy", """
         from grasp_bench.grasp import GraspSet
         class LabPolicy:
             name = "lab"
             requires_privileged = False
             def reset(self, seed): pass
             def plan(self, observation): return GraspSet.empty()
-    """))
-    dist = tmp_path / "labpolicy-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: labpolicy\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[grasp_bench.policies]\nlab = labpolicy:LabPolicy\n")
+    """)
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
     out = subprocess.run([sys.executable, "-m", "grasp_bench.cli", "list"], capture_output=True, text=True, env=env, check=True,
                          cwd=tmp_path).stdout

@@ -13,13 +13,9 @@ from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet
 from helpers import GroundTruthTopDownPolicy
 
-# Warnings the checker raises that we accept, with the reason:
-ACCEPTED_WARNINGS = (
-    # The action is a GraspSet of any length; the fixed-size Box is only a container for tooling.
-    "The environment (ClutterClear",
-    # Observations are large float images; the checker's precision hint does not apply.
-    "not within the observation space",
-)
+# Warnings of the env checker that we accept, with the reason for each. None at present: the spaces
+# have finite bounds and every observation lies inside them.
+ACCEPTED_WARNINGS: tuple[str, ...] = ()
 
 
 @pytest.mark.parametrize("env_id", grasp_bench.ENV_IDS)

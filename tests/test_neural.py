@@ -349,16 +349,9 @@ def test_normal_prior_needs_a_matching_backbone(models):
 # ---------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def scene():
-    import gymnasium as gym
+    from grasp_bench.envs.clutter_clear import scene_observation
 
-    import grasp_bench  # noqa: F401  (registers the envs)
-
-    env = gym.make("ClutterClear-Delicate-v0")
-    try:
-        env.reset(seed=0, options={"scene": 0})
-        return env.unwrapped.observation_dataclass()
-    finally:
-        env.close()
+    return scene_observation(scene=0, seed=0)
 
 
 @pytest.mark.parametrize("family", list(POLICIES))

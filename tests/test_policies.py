@@ -7,7 +7,6 @@ ray caster below.
 
 from __future__ import annotations
 
-import textwrap
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from grasp_bench.policies.base import Policy
 from grasp_bench.policies.oracle import OracleConfig, OraclePolicy
 from grasp_bench.policies.random_policy import RandomConfig, RandomPolicy
 from grasp_bench.policies.registry import available_policies, make_policy
+from helpers import write_plugin_distribution
 
 # Half of GraspNet's RealSense 1280x720 colour intrinsics: same field of view, a quarter of the rays.
 K = CameraIntrinsics(width=640, height=360, fx=463.6, fy=463.7, cx=325.7, cy=174.8)
@@ -331,9 +331,7 @@ def test_unknown_policy_names_the_available_ones():
 
 
 def test_plugin_from_an_installed_distribution(tmp_path, monkeypatch):
-    pkg = tmp_path / "gb_demo_plugin"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text(textwrap.dedent("""
+    write_plugin_distribution(tmp_path, "gb_demo_plugin", "demo", "DemoPolicy", """
         from pathlib import Path
         from grasp_bench.grasp import GraspSet
 
@@ -349,11 +347,7 @@ def test_plugin_from_an_installed_distribution(tmp_path, monkeypatch):
 
             def plan(self, observation):
                 return GraspSet.empty()
-    """))
-    dist = tmp_path / "gb_demo_plugin-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: gb-demo-plugin\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[grasp_bench.policies]\ndemo = gb_demo_plugin:DemoPolicy\n")
+    """)
     assert "demo" not in available_policies()
     monkeypatch.syspath_prepend(str(tmp_path))
     assert available_policies()["demo"] == "gb_demo_plugin:DemoPolicy"

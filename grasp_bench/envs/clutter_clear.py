@@ -281,3 +281,14 @@ class ClutterClearEnv(gym.Env):
         if self._world is not None:
             self._world.close()
             self._world = None
+
+
+def scene_observation(scene: int = 0, seed: int = 0, privileged: bool = False, **env_kwargs) -> Observation:
+    """The first camera frame of delicate scene ``scene`` under evaluation seed ``seed``, exactly as an
+    evaluation would see it (same env, same seeds): for trying a policy on one frame."""
+    env = ClutterClearEnv(suite="delicate", **env_kwargs)
+    try:
+        env.reset(seed=seed, options={"scene": scene})
+        return env.observation_dataclass(privileged=privileged)
+    finally:
+        env.close()
