@@ -1,6 +1,6 @@
 """SimGraspNet timings: label generation per object, scene generation per view, training steps per second (CPU).
 
-    python benchmarks/bench_simgraspnet.py [--label-points 512] [--objects 2] [--views 4] [--train-steps 6]
+    python benchmarks/bench_simgraspnet.py [--label-points 512] [--objects 2] [--views 8] [--pile 2] [--train-steps 6]
 
 Writes results/bench_simgraspnet.json.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -21,9 +22,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--label-points", type=int, default=512)
     ap.add_argument("--objects", type=int, default=2, help="objects labelled (first of the delicate set, sorted)")
-    ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--views", type=int, default=8)
+    ap.add_argument("--pile", type=int, default=2, help="objects in the timed pile (labels computed first)")
     ap.add_argument("--train-steps", type=int, default=6)
-    ap.add_argument("--train-points", type=int, default=4000)
+    ap.add_argument("--train-points", type=int, default=15000, help="GSNet eval default; the shipped runs used 15k/20k")
     ap.add_argument("--train-seeds", type=int, default=256)
     ap.add_argument("--out", default="results/bench_simgraspnet.json")
     args = ap.parse_args()
@@ -42,21 +44,21 @@ def main() -> None:
         load_or_compute_labels(objects.get(name).visual_mesh, tmp / "labels_bench", label_cfg, name=name)
         per_object[name] = time.perf_counter() - t
 
-    # Scene timing with a warm label cache (label cost measured above): 2-object pile.
-    cfg = SceneDataConfig(num_scenes=1, num_views=args.views, objects_per_scene=2, labels=label_cfg)
+    # Scene timing with a warm label cache (label cost measured above): a pile of --pile objects, the
+    # stages split (settle, cached label load, scene collision masks + per-scene labels, each view).
+    cfg = SceneDataConfig(num_scenes=1, num_views=args.views, objects_per_scene=args.pile, labels=label_cfg)
     data = tmp / "data"
-    t = time.perf_counter()
-    make_dataset(data, cfg)
-    scene_total = time.perf_counter() - t
-
-    results = {"label_points": args.label_points, "label_seconds_per_object": per_object,
-               "scene_total_seconds_incl_labels_and_collision": scene_total, "views": args.views}
-    # Per-view cost alone: render + crop + graspness; re-run the views with the labels cached.
+    make_dataset(data, cfg)  # computes (and caches) the pile's labels
     from grasp_bench.simgraspnet.scenes import make_scene
 
+    stages: dict = {}
     t = time.perf_counter()
-    make_scene(data, 0, cfg, data / "labels")
-    results["scene_seconds_cached_labels"] = time.perf_counter() - t
+    make_scene(data, 0, cfg, data / "labels", timings=stages)
+    views = stages.pop("views_s")
+    results = {"label_points": args.label_points, "label_seconds_per_object": per_object, "pile_objects": args.pile,
+               "views": args.views, "scene_seconds_cached_labels": time.perf_counter() - t,
+               "scene_stage_seconds": stages, "view_seconds_median": statistics.median(views),
+               "view_seconds_max": max(views)}
     for family in ("gsnet", "economicgrasp", "finegrasp"):
         tc = TrainConfig(model=family, epochs=100, batch_size=1, num_points=args.train_points,
                          num_seeds=args.train_seeds, lr=1e-4)

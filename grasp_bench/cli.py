@@ -130,6 +130,13 @@ def cmd_checkpoint_info(args) -> int:
     return EXIT_OK if report.loads else EXIT_ERROR
 
 
+def cmd_checkpoint_half(args) -> int:
+    from grasp_bench.policies.neural.checkpoint import export_half
+
+    print(json.dumps(export_half(Path(args.src), Path(args.dst)), indent=2))
+    return EXIT_OK
+
+
 # -- parser ----------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="grasp-bench", description=__doc__.splitlines()[0].split(": ", 1)[1])
@@ -170,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
     info = ck.add_parser("info", help="format, model family, parameters, missing/unexpected keys, shape mismatches")
     info.add_argument("path")
     info.set_defaults(func=cmd_checkpoint_info)
+    half = ck.add_parser("half", help="write a float16 safetensors copy (half the size) and check that it loads")
+    half.add_argument("src")
+    half.add_argument("dst", help="*.safetensors")
+    half.set_defaults(func=cmd_checkpoint_half)
 
     p = sub.add_parser("list", help="suites, policies and object sets")
     p.set_defaults(func=cmd_list)

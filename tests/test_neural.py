@@ -21,6 +21,7 @@ from grasp_bench.policies.neural.backbone import (  # noqa: E402
 )
 from grasp_bench.policies.neural.checkpoint import (  # noqa: E402
     checkpoint_info,
+    export_half,
     format_report,
     load_model,
     official_state_dict,
@@ -288,6 +289,22 @@ def test_save_load_gives_identical_outputs(models, scene, tmp_path, family, suff
     a.reset(3)
     b.reset(3)
     assert np.array_equal(a.plan(scene).array, b.plan(scene).array)
+
+
+def test_half_precision_export_loads_and_keeps_metadata(models, tmp_path):
+    from safetensors import safe_open
+
+    src = save_checkpoint(models["economicgrasp"], tmp_path / "eco.safetensors", epoch=3, graspness="scene")
+    info = export_half(src, tmp_path / "eco.fp16.safetensors")
+    assert info["family"] == "economicgrasp" and 0.45 < info["bytes"] / info["source_bytes"] < 0.55
+    assert 0 < info["max_abs_change"] < 1e-2 and info["metadata"] == {"epoch": "3", "graspness": '"scene"'}
+    with safe_open(info["path"], "pt") as f:
+        dtypes = {f.get_tensor(k).dtype for k in f.keys()}
+    assert dtypes == {torch.float16, torch.int64}  # num_batches_tracked stays an integer
+    back = load_model(info["path"])
+    assert next(back.parameters()).dtype == torch.float32
+    with pytest.raises(CheckpointError, match="safetensors"):
+        export_half(src, tmp_path / "eco.fp16.tar")
 
 
 def test_eco_checkpoint_with_release_era_names_loads(models, tmp_path):

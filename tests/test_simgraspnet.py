@@ -10,6 +10,7 @@ import pytest
 import torch
 import trimesh
 
+from grasp_bench.errors import ConfigError
 from grasp_bench.simgraspnet.labels import (
     LabelConfig, compute_object_labels, evaluate_grasps, gripper_collision, load_or_compute_labels,
 )
@@ -137,3 +138,89 @@ def test_training_reduces_loss_resumes_and_reloads(tiny_dataset, tmp_path):
         fb = again.backbone(torch.ones(len(vox.indices), 3), vox)
         ga, gb = model.graspable(fa.T[None]), again.graspable(fb.T[None])
     torch.testing.assert_close(ga, gb, rtol=0, atol=0)
+
+
+def test_table_shortcut_leaves_scene_collision_unchanged(monkeypatch):
+    """scene_collision skips the point test for grasps that hit the table at every depth; the masks must
+    equal the full test (table or points) on a box resting on the table beside a second box."""
+    from grasp_bench.simgraspnet import scenes
+    from grasp_bench.simgraspnet.labels import collision_points
+
+    labels = compute_object_labels(BOX, LabelConfig(num_points=6))
+    T = np.eye(4)
+    T[:3, 3] = (0.5, 0.0, 0.025)  # resting on z = 0
+    T_other = np.eye(4)
+    T_other[:3, 3] = (0.5, 0.06, 0.025)
+    scene_pts = np.concatenate([collision_points(BOX, 0.004) + T[:3, 3], collision_points(BOX, 0.004) + T_other[:3, 3]])
+    fast = scenes.scene_collision(labels, T, scene_pts)
+
+    # Reference: every positive grasp through the point test, OR the table test.
+    n, v, a, d = labels.scores.shape
+    R = scenes.grasp_rotations().reshape(-1, 3, 3)
+    pos = labels.scores.reshape(n, v * a, d) > 0
+    p, va = np.nonzero(pos.any(axis=2))
+    c = labels.points[p].astype(np.float64) + T[:3, 3]
+    w = labels.widths.reshape(n, v * a, d)[p, va].max(axis=1) + 2 * LabelConfig().clearance_m
+    ref = scenes._table_collision(c, R[va], w, 0.05) | gripper_collision(
+        torch.from_numpy(scene_pts), torch.from_numpy(c), torch.from_numpy(R[va]), torch.from_numpy(w)).numpy()
+    expected = np.zeros((n, v * a, d), dtype=bool)
+    expected[p, va] = ref
+    assert 0 < expected.sum() < expected.size
+    np.testing.assert_array_equal(fast, expected.reshape(labels.scores.shape))
+
+
+def test_parallel_and_resumed_datasets_equal_the_serial_one(tmp_path):
+    cfg = SceneDataConfig(num_scenes=2, num_views=1, objects_per_scene=1, labels=LabelConfig(num_points=8))
+    serial = make_dataset(tmp_path / "serial", cfg)
+    parallel = make_dataset(tmp_path / "parallel", cfg, jobs=2)
+    files = sorted(p.relative_to(serial) for p in (serial / "scenes").rglob("*.npz"))
+    assert len(files) == 4  # scene.npz + one view, per scene
+    for rel in files:
+        with np.load(serial / rel) as a, np.load(parallel / rel) as b:
+            assert sorted(a.files) == sorted(b.files)
+            for k in a.files:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=f"{rel}:{k}")
+    # Resume: a complete scene is kept as it is, an incomplete one (no scene.json) is made again.
+    kept = parallel / "scenes" / "scene_0000" / "scene.npz"
+    stamp = kept.stat().st_mtime_ns
+    (parallel / "scenes" / "scene_0001" / "scene.json").unlink()
+    make_dataset(parallel, cfg)
+    assert kept.stat().st_mtime_ns == stamp
+    assert (parallel / "scenes" / "scene_0001" / "scene.json").is_file()
+    with pytest.raises(ConfigError, match="jobs"):
+        make_dataset(tmp_path / "bad", cfg, jobs=0)
+
+
+def test_warmup_is_a_tenth_of_the_run_then_cosine():
+    from grasp_bench.simgraspnet.train import lr_factor
+
+    for epochs in (1, 10):
+        warm = epochs / 10
+        assert lr_factor("warmup_cosine", warm / 2, epochs) == pytest.approx(0.5)
+        assert lr_factor("warmup_cosine", warm, epochs) == pytest.approx(1.0)
+        assert lr_factor("warmup_cosine", epochs, epochs) == pytest.approx(0.0, abs=1e-12)
+    assert lr_factor("cosine", 5, 10) == pytest.approx(0.5)
+    assert lr_factor("exponential", 2.5, 10) == pytest.approx(0.95 ** 2)
+
+
+def test_time_budget_stops_and_saves(tiny_dataset, tmp_path):
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    ckpt = tmp_path / "eco.safetensors"
+    cfg = TrainConfig(model="economicgrasp", epochs=5, batch_size=1, num_points=1500, num_seeds=32)
+    summary = train(tiny_dataset, ckpt, cfg, max_minutes=0.0)
+    assert summary["steps"] == 1 and summary["stopped_early"] and ckpt.exists()
+
+
+def test_step_budget_spans_the_schedule(tiny_dataset, tmp_path):
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    ckpt = tmp_path / "fg.tar"
+    cfg = TrainConfig(model="finegrasp", steps=5, batch_size=1, num_points=1500, num_seeds=32)
+    summary = train(tiny_dataset, ckpt, cfg)
+    rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
+    assert summary["total_steps"] == 5 and not summary["stopped_early"]
+    lrs = [r["lr"] for r in rows]  # the lr each step used: warm-up over the first half step, then cosine to 0
+    assert lrs[1] == pytest.approx(8e-3 * (math.cos(math.pi * (1 - 0.5) / 4.5) + 1) / 2)
+    assert lrs[0] == pytest.approx(8e-6)  # warm-up starts at 1e-3 of the base rate
+    assert all(a > b for a, b in zip(lrs[1:], lrs[2:]))  # then the cosine falls every step

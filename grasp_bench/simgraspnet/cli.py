@@ -15,7 +15,7 @@ def _cmd_dataset_make(args) -> int:
         num_scenes=args.scenes, num_views=args.views, first_seed=args.seed, object_set=args.object_set,
         objects_per_scene=args.objects, noise_tier=args.noise, labels=LabelConfig(num_points=args.label_points),
     )
-    out = make_dataset(Path(args.out), config, progress=not args.quiet)
+    out = make_dataset(Path(args.out), config, progress=not args.quiet, jobs=args.jobs)
     print(f"wrote {config.num_scenes} scene(s) x {config.num_views} view(s) to {out}")
     return 0
 
@@ -33,6 +33,8 @@ def add_dataset_parser(subparsers) -> argparse.ArgumentParser:
     m.add_argument("--objects", type=int, default=5, help="objects per pile")
     m.add_argument("--noise", default="fast", help="depth noise tier (ideal, fast)")
     m.add_argument("--label-points", type=int, default=512, help="label points per object")
+    m.add_argument("--jobs", type=int, default=1, help="worker processes (labels, then scenes); a rerun "
+                                                       "into the same --out keeps the scenes already made")
     m.add_argument("--quiet", action="store_true", help="no progress bars")
     m.set_defaults(func=_cmd_dataset_make)
     return p
@@ -42,11 +44,12 @@ def _cmd_train(args) -> int:
     from grasp_bench.simgraspnet.train import TrainConfig, train
 
     config = TrainConfig(
-        model=args.model, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, graspness=args.graspness,
+        model=args.model, epochs=args.epochs, steps=args.steps, batch_size=args.batch_size, lr=args.lr, graspness=args.graspness,
         num_points=args.num_points, num_seeds=args.num_seeds, seed=args.seed, schedule=args.schedule,
         device=args.device if args.device != "auto" else ("cuda" if _cuda() else "cpu"),
     )
-    summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps)
+    summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps,
+                    max_minutes=args.max_minutes)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -65,10 +68,12 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="checkpoint path (.tar or .safetensors); optimiser state and "
                                                 "losses are written beside it")
     p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--steps", type=int, default=None,
+                   help="total optimiser steps instead of --epochs; the learning-rate schedule spans them")
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--lr", type=float, default=None, help="default: the paper's (GSNet/ECO 1e-3, FineGrasp 8e-3)")
     p.add_argument("--schedule", choices=("exponential", "cosine", "warmup_cosine"), default=None,
-                   help="default: the paper's (GSNet exponential, ECO cosine, FineGrasp warm-up + cosine)")
+                   help="default: the paper's (GSNet exponential, ECO cosine, FineGrasp 10 %% warm-up + cosine)")
     p.add_argument("--graspness", choices=("scene", "instance"), default="scene")
     p.add_argument("--num-points", type=int, default=20000, help="points per view (a few thousand on CPU)")
     p.add_argument("--num-seeds", type=int, default=1024, help="seeds per view (fewer on CPU)")
@@ -76,6 +81,8 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--resume", action="store_true", help="continue from --out and its .train_state.pt")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimiser steps")
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="wall-clock budget: stop after the step that reaches it and save (resumable)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_train)
     return p

@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -148,8 +149,11 @@ def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_poin
     centre = cw.mean(axis=0)
     radius = float(np.linalg.norm(cw - centre, axis=1).max()) + reach
     near = scene_points_world[np.linalg.norm(scene_points_world - centre, axis=1) < radius]
-    coll |= gripper_collision(torch.from_numpy(near), torch.from_numpy(cw), torch.from_numpy(Rw), torch.from_numpy(w),
-                              approach_dist_m=approach_dist_m).numpy()
+    # Grasps that hit the table at every depth (about half: those approaching from below) are already
+    # settled; only the rest go through the far costlier point test.
+    todo = ~coll.all(axis=1)
+    coll[todo] |= gripper_collision(torch.from_numpy(near), torch.from_numpy(cw[todo]), torch.from_numpy(Rw[todo]),
+                                    torch.from_numpy(w[todo]), approach_dist_m=approach_dist_m).numpy()
     out[cand_p, cand_va] = coll
     return out.reshape(labels.scores.shape)
 
@@ -232,8 +236,13 @@ def _mesh(spec) -> trimesh.Trimesh:
     return trimesh.load(str(spec.visual_mesh), force="mesh", process=False)
 
 
-def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: Path, progress: bool = False) -> Path:
-    """Settle, label and render one scene into ``out/scenes/scene_XXXX``; returns that folder."""
+def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: Path, progress: bool = False,
+               timings: dict | None = None) -> Path:
+    """Settle, label and render one scene into ``out/scenes/scene_XXXX``; returns that folder.
+
+    ``scene.json`` is written last, so a folder that has it is complete. When ``timings`` is a dict it
+    receives the wall-clock seconds of each stage: ``settle_s``, ``labels_s``, ``collision_s`` (scene
+    collision masks and the per-scene labels) and ``views_s`` (a list, one entry per rendered view)."""
     from tqdm import tqdm
 
     from grasp_bench.scene.clutter import random_pile_spec, settle_scene
@@ -241,13 +250,17 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     from grasp_bench.sensors.camera import D435Camera
     from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
 
+    clock = {} if timings is None else timings
+    t0 = time.perf_counter()
     seed = config.first_seed + scene_index
     object_set = load_object_set(config.object_set)
     spec = random_pile_spec(config.object_set, config.objects_per_scene, seed, name=f"simgraspnet-{seed}")
     settled = settle_scene(spec, object_set=object_set)
     folder = Path(out) / "scenes" / f"scene_{scene_index:04d}"
     (folder / "views").mkdir(parents=True, exist_ok=True)
+    clock["settle_s"] = time.perf_counter() - t0
 
+    t0 = time.perf_counter()
     labels, label_files, meshes = [], [], []
     for name in settled.object_names:
         obj = object_set.get(name)
@@ -255,6 +268,8 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
         labels.append(lab)
         label_files.append(path.name)
         meshes.append(_mesh(obj))
+    clock["labels_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     # Scene surface for the collision test: every object's dense sample, in the world.
     scene_pts = np.concatenate([
         transform_points(T, collision_points(m, config.collision_voxel_m, seed)) for m, T in zip(meshes, settled.poses)
@@ -271,9 +286,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
         for k, v in economic_labels(lab.scores, lab.widths, coll, config.labels.max_width_m).items():
             arrays[f"{k}_{i}"] = v.astype(np.float16) if v.dtype == np.float32 else v
     np.savez_compressed(folder / "scene.npz", **arrays)
-    meta = {"spec": spec.to_dict(), "object_names": list(settled.object_names), "label_files": label_files,
-            "num_views": config.num_views}
-    (folder / "scene.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+    clock["collision_s"] = time.perf_counter() - t0
 
     label_world = [transform_points(T, lab.points.astype(np.float64)) for lab, T in zip(labels, settled.poses)]
     label_world = np.concatenate(label_world)
@@ -282,7 +295,9 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     with PyBulletWorld() as world:
         populate(world, settled, object_set)
         instances = world.mesh_instances()
+    clock["views_s"] = []
     for v, mount in enumerate(tqdm(camera_poses(config), desc=f"scene {scene_index} views", disable=not progress)):
+        t0 = time.perf_counter()
         camera = D435Camera.from_preset(config.camera_preset, mount=mount, noise_tier=config.noise_tier)
         frame = camera.capture(instances, np.random.default_rng([seed, v]))
         T_wc = frame.T_world_camera
@@ -295,16 +310,71 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
         np.savez_compressed(folder / "views" / f"{v:04d}.npz", points=pts, segmentation=seg,
                             graspness_scene=g_scene, graspness_instance=g_inst, T_world_camera=T_wc,
                             segmentation_image=frame.segmentation.astype(np.int16))
+        clock["views_s"].append(time.perf_counter() - t0)
+    meta = {"spec": spec.to_dict(), "object_names": list(settled.object_names), "label_files": label_files,
+            "num_views": config.num_views}
+    (folder / "scene.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
     return folder
 
 
-def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False) -> Path:
-    """Generate ``config.num_scenes`` scenes into ``out`` (see the module docstring); returns ``out``."""
+def _scene_done(out: Path, scene_index: int) -> bool:
+    return (Path(out) / "scenes" / f"scene_{scene_index:04d}" / "scene.json").is_file()
+
+
+def _worker_init() -> None:
+    torch.set_num_threads(1)  # one worker per core: nested thread pools only oversubscribe
+
+
+def _label_job(args) -> str:
+    mesh, label_dir, labels, name = args
+    load_or_compute_labels(mesh, label_dir, labels, name=name)
+    return name
+
+
+def _scene_job(args) -> int:
+    out, index, config, label_dir = args
+    make_scene(out, index, config, label_dir)
+    return index
+
+
+def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, jobs: int = 1) -> Path:
+    """Generate ``config.num_scenes`` scenes into ``out`` (see the module docstring); returns ``out``.
+
+    Scenes already complete in ``out`` (their ``scene.json`` exists) are kept, so an interrupted run
+    continues where it stopped. ``jobs`` > 1 labels the objects, then the scenes, in that many worker
+    processes; each scene depends only on its seed, so the folder is the same for any ``jobs``."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from tqdm import tqdm
+
+    from grasp_bench.scene.clutter import random_pile_spec
+    from grasp_bench.scene.object_set import load_object_set
+
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ConfigError(f"jobs must be an int >= 1, got {jobs!r}")
     out = Path(out)
     label_dir = out / "labels"
     label_dir.mkdir(parents=True, exist_ok=True)
-    for i in range(config.num_scenes):
-        make_scene(out, i, config, label_dir, progress=progress)
+    todo = [i for i in range(config.num_scenes) if not _scene_done(out, i)]
+    if jobs == 1:
+        for i in todo:
+            make_scene(out, i, config, label_dir, progress=progress)
+    elif todo:
+        object_set = load_object_set(config.object_set)
+        names = sorted({n for i in todo
+                        for n in random_pile_spec(config.object_set, config.objects_per_scene,
+                                                  config.first_seed + i).objects})
+        label_args = [(object_set.get(n).visual_mesh, label_dir, config.labels, n) for n in names]
+        # spawn: workers must not inherit a parent's simulator or torch thread pools.
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+            for _ in tqdm(pool.map(_label_job, label_args), total=len(label_args), desc="object labels",
+                          disable=not progress):
+                pass
+            scene_args = [(out, i, config, label_dir) for i in todo]
+            for _ in tqdm(pool.map(_scene_job, scene_args), total=len(scene_args), desc="scenes",
+                          disable=not progress):
+                pass
     (out / "dataset.json").write_text(json.dumps({"format": "simgraspnet-1", "config": config.to_dict(),
                                                   "scenes": [f"scene_{i:04d}" for i in range(config.num_scenes)]},
                                                  indent=2, sort_keys=True))

@@ -16,7 +16,8 @@ ECO / FineGrasp: objectness 1, graspness 10, view 100, CE angle (13) 1, CE depth
 (floor(s x 10 / 2)) 1, SmoothL1 width x 10 10.
 
 Schedules (per-step LambdaLR on the fractional epoch): GSNet lr 1e-3 x 0.95^epoch; EconomicGrasp lr 1e-3
-cosine ``(cos(pi e / E) + 1) / 2``; FineGrasp lr 0.008, weight decay 1e-5, one epoch of linear warm-up then
+cosine ``(cos(pi e / E) + 1) / 2``; FineGrasp lr 0.008, weight decay 1e-5, linear warm-up over the first tenth
+of the run (the paper's 1 of 10 epochs, kept as a fraction so short runs warm up and still decay) then
 cosine, gradient clipping at norm 10. All use Adam.
 """
 
@@ -65,6 +66,9 @@ class TrainConfig:
     """gsnet, economicgrasp or finegrasp."""
     epochs: int = 10
     """Passes over the dataset's views."""
+    steps: int | None = None
+    """Total optimiser steps; None: ``epochs`` passes. When set it replaces ``epochs``, and the learning-rate
+    schedule spans exactly these steps (a budget that ends mid-epoch still completes its schedule)."""
     batch_size: int = 4
     """Views whose losses are summed per optimiser step."""
     lr: float | None = None
@@ -72,7 +76,7 @@ class TrainConfig:
     weight_decay: float | None = None
     """Adam weight decay."""
     schedule: str | None = None
-    """exponential (0.95^epoch), cosine, or warmup_cosine (1 epoch linear warm-up)."""
+    """exponential (0.95^epoch), cosine, or warmup_cosine (linear warm-up over the first tenth, then cosine)."""
     grad_clip: float | None = None
     """Gradient norm clip; None: the family's value (FineGrasp 10, else off)."""
     graspness: str = "scene"
@@ -96,6 +100,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "num_points", "num_seeds"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"TrainConfig.{name} must be >= 1")
+        if self.steps is not None and int(self.steps) < 1:
+            raise ConfigError(f"TrainConfig.steps must be >= 1 (or None for --epochs), got {self.steps!r}")
 
     def resolved(self) -> TrainConfig:
         lr, wd, schedule, clip = PAPER_SCHEDULES[self.model]
@@ -104,13 +110,16 @@ class TrainConfig:
                        schedule=self.schedule or schedule, grad_clip=self.grad_clip if self.grad_clip is not None else clip)
 
 
+WARMUP_FRACTION = 0.1  # FineGrasp: 1 warm-up epoch of 10
+
+
 def lr_factor(schedule: str, epoch: float, epochs: int) -> float:
     """Learning-rate multiplier at fractional ``epoch``."""
     if schedule == "exponential":
         return 0.95 ** math.floor(epoch)
     if schedule == "cosine":
         return (math.cos(math.pi * epoch / epochs) + 1.0) / 2.0
-    warm = 1.0
+    warm = WARMUP_FRACTION * epochs
     if epoch < warm:
         return max(epoch / warm, 1e-3)
     return (math.cos(math.pi * (epoch - warm) / max(epochs - warm, 1e-9)) + 1.0) / 2.0
@@ -327,10 +336,11 @@ def log_path(ckpt: Path) -> Path:
 
 
 def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool = False, progress: bool = False,
-          max_steps: int | None = None) -> dict:
+          max_steps: int | None = None, max_minutes: float | None = None) -> dict:
     """Train and write ``out`` (official key layout, via ``save_checkpoint``) after every epoch, the optimiser
     state beside it (``out.train_state.pt``) and one JSON row per step to ``out.losses.jsonl``. ``resume``
-    continues from both files. ``max_steps`` stops early (tests, benchmarks). Returns a summary dict."""
+    continues from both files. ``max_steps`` (optimiser steps) and ``max_minutes`` (wall clock of this call)
+    stop early and save; the schedule stays the one ``config.epochs`` sets. Returns a summary dict."""
     from tqdm import tqdm
 
     from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint
@@ -352,8 +362,10 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
     model.to(cfg.device).train()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(dataset) / cfg.batch_size)
+    total_steps = cfg.steps if cfg.steps is not None else cfg.epochs * steps_per_epoch
+    horizon = total_steps / steps_per_epoch  # epochs (fractional) the schedule spans
     sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(cfg.schedule, s / steps_per_epoch, cfg.epochs))
+        opt, lambda s: lr_factor(cfg.schedule, s / steps_per_epoch, horizon))
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     if state is not None:
@@ -365,12 +377,16 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
     log_file = log_path(out)
     log_file.parent.mkdir(parents=True, exist_ok=True)
     mode = "a" if resume else "w"
-    t0, n_steps, last = time.perf_counter(), 0, {}
+    t0, n_steps, last, stopped = time.perf_counter(), 0, {}, False
     threads = torch.get_num_threads()
     with open(log_file, mode) as fh:
-        for epoch in range(start_epoch, cfg.epochs):
+        num_epochs = math.ceil(horizon)
+        for epoch in range(start_epoch, num_epochs):
+            if step >= total_steps:
+                break
             order = rng.permutation(len(dataset))
-            bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
+            n_batches = min(steps_per_epoch, total_steps - step)
+            bar = tqdm(range(n_batches), desc=f"epoch {epoch + 1}/{num_epochs}", disable=not progress)
             stopped = False
             for b in bar:
                 opt.zero_grad(set_to_none=True)
@@ -396,13 +412,15 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
                 fh.write(json.dumps(last) + "\n")
                 fh.flush()
                 bar.set_postfix(loss=f"{total_v:.3f}")
-                if max_steps is not None and n_steps >= max_steps:
+                if (max_steps is not None and n_steps >= max_steps) or (
+                        max_minutes is not None and time.perf_counter() - t0 >= 60.0 * max_minutes):
                     stopped = True
                     break
             # An epoch cut short by max_steps is rerun from its start on --resume.
-            finished = not stopped or b == steps_per_epoch - 1
+            finished = not stopped or b == n_batches - 1
             next_epoch = epoch + 1 if finished else epoch
-            save_checkpoint(model, out, epoch=next_epoch, family=cfg.model)
+            save_checkpoint(model, out, epoch=next_epoch, family=cfg.model, step=step, graspness=cfg.graspness,
+                            num_points=cfg.num_points, batch_size=cfg.batch_size, data=str(dataset.root))
             torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": next_epoch,
                         "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": gen.get_state(),
                         "config": asdict(cfg)}, _state_path(out))
@@ -410,5 +428,6 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
                 break
     torch.set_num_threads(threads)
     elapsed = time.perf_counter() - t0
-    return {"steps": n_steps, "seconds": elapsed, "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
+    return {"steps": n_steps, "total_steps": step, "stopped_early": stopped, "seconds": elapsed,
+            "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
             "last": last, "checkpoint": str(out), "log": str(log_file)}

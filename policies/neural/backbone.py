@@ -232,7 +232,7 @@ class MinkUNet14D(nn.Module):
         sp = _spconv()
         with single_thread():
             idx = torch.from_numpy(voxels.indices)
-            idx = torch.cat([torch.zeros(len(idx), 1, dtype=torch.int32), idx], dim=1)
+            idx = torch.cat([torch.zeros(len(idx), 1, dtype=torch.int32), idx], dim=1).to(features.device)
             x = sp.SparseConvTensor(features, idx, list(voxels.spatial_shape), batch_size=1)
             out_p1 = _relu(self.bn0(self.conv0p1s1(x)))
             out_b1p2 = self.block1(_relu(self.bn1(self.conv1p1s2(out_p1))))

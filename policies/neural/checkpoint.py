@@ -290,6 +290,35 @@ def save_checkpoint(model, path: Path | str, **metadata) -> Path:
     return path
 
 
+def export_half(src: Path | str, dst: Path | str) -> dict:
+    """Write ``src``'s weights to ``dst`` (``.safetensors``) in float16, integer buffers kept, the source's
+    safetensors metadata kept: half the bytes, for shipping. Checks that ``dst`` loads through
+    ``load_model`` and returns sizes, the sha256 and the largest absolute weight change of the cast."""
+    import hashlib
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    src, dst = Path(src), Path(dst)
+    if dst.suffix != ".safetensors":
+        raise CheckpointError(f"the half-precision copy is written as safetensors: name it *.safetensors, not {dst.name}")
+    model = load_model(src)  # validates the source against its architecture
+    sd = {k: v.contiguous() for k, v in official_state_dict(model).items()}
+    meta = {}
+    if _sniff(src) == "safetensors":
+        with safe_open(str(src), "pt") as f:
+            meta = dict(f.metadata() or {})
+    half = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in sd.items()}
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    save_file(half, str(dst), metadata=meta or None)
+    back = official_state_dict(load_model(dst, family=model.family))
+    change = max((float((back[k].float() - sd[k].float()).abs().max()) for k in sd if sd[k].is_floating_point()),
+                 default=0.0)
+    return {"path": str(dst), "family": model.family, "tensors": len(half), "bytes": dst.stat().st_size,
+            "source_bytes": src.stat().st_size, "sha256": hashlib.sha256(dst.read_bytes()).hexdigest(),
+            "max_abs_change": change, "metadata": meta}
+
+
 # ---------------------------------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------------------------------

@@ -317,7 +317,7 @@ class _SeedNet(nn.Module):
     def forward(self, points: torch.Tensor, voxel_features: torch.Tensor, voxels: SparseVoxels) -> SeedPrediction | None:
         """points N x 3 (camera frame, m), voxel_features V x in_channels (rows as voxels.indices).
         None when no point is both an object point and graspable."""
-        feats = self.backbone(voxel_features, voxels)[torch.from_numpy(voxels.inverse)]  # N x 512
+        feats = self.backbone(voxel_features, voxels)[torch.from_numpy(voxels.inverse).to(voxel_features.device)]  # N x 512
         feats = feats.T.unsqueeze(0)  # 1 x 512 x N
         g = self.graspable(feats)[0]
         objectness = torch.argmax(g[:2], dim=0) == 1
@@ -331,7 +331,7 @@ class _SeedNet(nn.Module):
         seed_features = feats[0][:, pick]  # 512 x M
         res, view_score = getattr(self, self.view_attr)(seed_features.unsqueeze(0))
         view_xyz = self.template_views[torch.argmax(view_score[0], dim=0)]  # argmax at test time
-        vp_rot = viewpoint_to_matrix(-view_xyz, torch.zeros(len(view_xyz)))
+        vp_rot = viewpoint_to_matrix(-view_xyz, torch.zeros(len(view_xyz), device=view_xyz.device))
         seed_features = seed_features + res[0]
         head = self._grasp_features(seed_xyz, seed_features, vp_rot)
         return SeedPrediction(seed_xyz=seed_xyz, view_xyz=view_xyz, head=head, num_graspable=num)

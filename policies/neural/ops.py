@@ -31,7 +31,7 @@ def furthest_point_sample(xyz: torch.Tensor, num_samples: int) -> torch.Tensor:
     n = int(xyz.shape[0])
     out = np.zeros(num_samples, dtype=np.int64)
     if n > 0 and num_samples > 0:
-        pts = xyz.detach().to(torch.float32).numpy()
+        pts = xyz.detach().cpu().to(torch.float32).numpy()
         px, py, pz = (np.ascontiguousarray(pts[:, k]) for k in range(3))
         dist = np.full(n, 1e10, dtype=np.float32)
         last = 0
@@ -40,7 +40,7 @@ def furthest_point_sample(xyz: torch.Tensor, num_samples: int) -> torch.Tensor:
             np.minimum(dist, d, out=dist)
             last = int(dist.argmax())  # the first maximal index
             out[i] = last
-    return torch.from_numpy(out)
+    return torch.from_numpy(out).to(xyz.device)
 
 
 def cylinder_query(
