@@ -137,6 +137,18 @@ def cmd_checkpoint_half(args) -> int:
     return EXIT_OK
 
 
+def cmd_checkpoint_score(args) -> int:
+    from grasp_bench.policies.neural.checkpoint import load_model
+    from grasp_bench.simgraspnet.score import score_checkpoint
+
+    model = load_model(Path(args.path))
+    points = args.num_points or (15000 if model.family == "gsnet" else 20000)  # the policies' defaults
+    score = score_checkpoint(model, Path(args.data), points, args.graspness, args.views, args.seed)
+    print(json.dumps({"checkpoint": args.path, "family": model.family, "data": args.data, "num_points": points,
+                      "graspness": args.graspness, **score.to_dict()}, indent=2))
+    return EXIT_OK
+
+
 # -- parser ----------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="grasp-bench", description=__doc__.splitlines()[0].split(": ", 1)[1])
@@ -181,6 +193,14 @@ def build_parser() -> argparse.ArgumentParser:
     half.add_argument("src")
     half.add_argument("dst", help="*.safetensors")
     half.set_defaults(func=cmd_checkpoint_half)
+    score = ck.add_parser("score", help="objectness and graspness of a checkpoint on SimGraspNet views (offline)")
+    score.add_argument("path")
+    score.add_argument("--data", required=True, help="a `grasp-bench dataset make` folder (other seeds than training)")
+    score.add_argument("--graspness", choices=("scene", "instance"), default="scene", help="label to compare with")
+    score.add_argument("--views", type=int, default=None, help="score this many views, evenly spread (default all)")
+    score.add_argument("--num-points", type=int, default=None, help="points per view (default: the policy's)")
+    score.add_argument("--seed", type=int, default=0)
+    score.set_defaults(func=cmd_checkpoint_score)
 
     p = sub.add_parser("list", help="suites, policies and object sets")
     p.set_defaults(func=cmd_list)

@@ -224,3 +224,27 @@ def test_step_budget_spans_the_schedule(tiny_dataset, tmp_path):
     assert lrs[1] == pytest.approx(8e-3 * (math.cos(math.pi * (1 - 0.5) / 4.5) + 1) / 2)
     assert lrs[0] == pytest.approx(8e-6)  # warm-up starts at 1e-3 of the base rate
     assert all(a > b for a, b in zip(lrs[1:], lrs[2:]))  # then the cosine falls every step
+
+
+def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_dataset, tmp_path, capsys):
+    """Hand-checkable: objectness logits (0, 1) and graspness 1 on every point give recall 1 and
+    accuracy = precision = the share of object points; every labelled seed point is found."""
+    from grasp_bench.cli import main
+    from grasp_bench.policies.neural.checkpoint import save_checkpoint
+    from grasp_bench.policies.neural.models import build_model
+    from grasp_bench.simgraspnet.score import score_checkpoint
+
+    torch.manual_seed(0)
+    model = build_model("gsnet")
+    with torch.no_grad():
+        model.graspable.conv_graspable.weight.zero_()
+        model.graspable.conv_graspable.bias.copy_(torch.tensor([0.0, 1.0, 1.0]))
+    s = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1)
+    assert s.views == 1 and s.points == 2000 and 0 < s.object_fraction < 1
+    assert s.objectness_recall == 1.0 and s.seed_recall == 1.0
+    assert s.objectness_accuracy == pytest.approx(s.object_fraction)
+    assert s.objectness_precision == pytest.approx(s.object_fraction)
+    path = save_checkpoint(model, tmp_path / "all.safetensors")
+    assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["family"] == "gsnet" and out["objectness_recall"] == 1.0

@@ -4,6 +4,7 @@
 * :mod:`.scenes`: clutter piles rendered from many views with graspness (scene- and instance-level),
   collision masks and economic labels (``grasp-bench dataset make``).
 * :mod:`.train`: GSNet / EconomicGrasp / FineGrasp training (``grasp-bench train``).
+* :mod:`.score`: offline objectness / graspness scores of a checkpoint (``grasp-bench checkpoint score``).
 
 Nothing heavy is imported here; import the submodules.
 """

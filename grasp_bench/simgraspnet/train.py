@@ -280,7 +280,8 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
     res, view_score = getattr(model, model.view_attr)(seed_feat.unsqueeze(0))
     vs = view_score[0].T.detach()  # M x 300
     vs = (vs - vs.min(dim=1, keepdim=True).values) / (vs.max(dim=1, keepdim=True).values - vs.min(dim=1, keepdim=True).values + 1e-8)
-    view_idx = torch.multinomial(vs + 1e-8, 1, generator=generator).squeeze(1)
+    # The generator lives on the CPU (its state is saved for --resume), so the draw happens there.
+    view_idx = torch.multinomial((vs + 1e-8).cpu(), 1, generator=generator).squeeze(1).to(dev)
     labels = _seed_labels(sample, seed_xyz.detach().cpu().double().numpy(), view_idx.cpu().numpy())
     losses["view"] = F.smooth_l1_loss(view_score[0].T, torch.from_numpy(labels["view"]).to(dev))
     template = model.template_views.to(dev)
