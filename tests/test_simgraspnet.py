@@ -242,9 +242,41 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     s = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1)
     assert s.views == 1 and s.points == 2000 and 0 < s.object_fraction < 1
     assert s.objectness_recall == 1.0 and s.seed_recall == 1.0
+    assert s.objects >= 1 and s.object_coverage == 1.0  # every graspable object has seeds
     assert s.objectness_accuracy == pytest.approx(s.object_fraction)
     assert s.objectness_precision == pytest.approx(s.object_fraction)
     path = save_checkpoint(model, tmp_path / "all.safetensors")
     assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["family"] == "gsnet" and out["objectness_recall"] == 1.0
+
+
+def test_economic_heads_are_never_taught_the_no_grasp_classes(tiny_dataset, tmp_path):
+    """Angle class 12 and depth class 4 mean "no grasp" and are never targets (ECO): after a few steps their
+    probability at the seeds falls. Training on them (an earlier bug) made it rise towards 1, and every
+    grasp decoded to a 5 cm depth that the executor could not reach."""
+    from grasp_bench.policies.neural.backbone import voxelize
+    from grasp_bench.policies.neural.checkpoint import load_model
+    from grasp_bench.policies.neural.models import build_model
+    from grasp_bench.simgraspnet.train import SimGraspNetDataset, TrainConfig, train
+
+    cfg = TrainConfig(model="economicgrasp", steps=12, batch_size=1, num_points=1500, num_seeds=64, lr=1e-3)
+    train(tiny_dataset, tmp_path / "eco.tar", cfg)
+    torch.manual_seed(cfg.seed)  # train() builds its initial weights right after this seed
+    before, after = build_model("economicgrasp"), load_model(tmp_path / "eco.tar")
+    for model in (before, after):  # every point a seed candidate (only the graspable head changes)
+        with torch.no_grad():
+            model.graspable.conv_graspable.weight.mul_(1e-3)
+            model.graspable.conv_graspable.bias.copy_(torch.tensor([0.0, 1.0, 1.0]))
+    sample = SimGraspNetDataset(tiny_dataset).sample(0, 1500, "scene", np.random.default_rng(0))
+    vox = voxelize(sample["points"])
+
+    def none_probability(model):
+        with torch.inference_mode():
+            pred = model.eval()(torch.from_numpy(sample["points"]), torch.ones(len(vox.indices), 3), vox)
+        assert pred is not None
+        return (float(torch.softmax(pred.head["angle"], dim=0)[12].mean()),
+                float(torch.softmax(pred.head["depth"], dim=0)[4].mean()))
+
+    (angle0, depth0), (angle1, depth1) = none_probability(before), none_probability(after)
+    assert angle1 < angle0 and depth1 < depth0

@@ -40,7 +40,7 @@ from grasp_bench.errors import ConfigError
 from grasp_bench.pointcloud import transform_points
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
 from grasp_bench.policies.neural.ops import furthest_point_sample, grasp_views, viewpoint_to_matrix
-from grasp_bench.simgraspnet.labels import ObjectLabels
+from grasp_bench.simgraspnet.labels import NUM_ANGLES, ObjectLabels
 
 __all__ = ["TrainConfig", "SimGraspNetDataset", "train", "training_loss"]
 
@@ -185,7 +185,7 @@ class SimGraspNetDataset:
         idx = rng.choice(n, num_points, replace=False) if n >= num_points else np.concatenate(
             [np.arange(n), rng.choice(n, num_points - n, replace=True)])
         return {"points": pts[idx], "objectness": (seg[idx] > 0).astype(np.int64), "graspness": g[idx].astype(np.float32),
-                "scene": self.scene(name), "T_world_camera": T_wc}
+                "segmentation": seg[idx], "rows": idx, "scene": self.scene(name), "T_world_camera": T_wc}
 
 
 _VIEWS = grasp_views(300).astype(np.float64)
@@ -309,9 +309,13 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
         w = torch.from_numpy(labels["eco_width"].astype(np.float32)).to(dev)
         s_cls = torch.clamp(torch.floor(s * 10 / 2), 0, ECO_NUM_SCORE_CLASSES - 1).long()
         zero = head["angle"].sum() * 0
+        # The "no grasp" classes (angle 12, depth 4) are never targets (ECO: only views with a stored grasp
+        # supervise angle and depth); training on them teaches the head to predict "none" everywhere, which
+        # decodes to a 5 cm deep grasp. A seed whose view has no grasp still supervises the score (class 0).
+        has = valid & (angle < NUM_ANGLES)
         if valid.any():
-            losses["angle"] = F.cross_entropy(head["angle"].T[valid], angle[valid])
-            losses["depth"] = F.cross_entropy(head["depth"].T[valid], depth[valid])
+            losses["angle"] = F.cross_entropy(head["angle"].T[has], angle[has]) if has.any() else zero
+            losses["depth"] = F.cross_entropy(head["depth"].T[has], depth[has]) if has.any() else zero
             losses["score"] = F.cross_entropy(head["score"].T[valid], s_cls[valid])
             wm = valid & (s > 0)
             losses["width"] = F.smooth_l1_loss(head["width"][0][wm], w[wm] * 10) if wm.any() else zero
