@@ -39,6 +39,7 @@ from scipy.spatial import cKDTree
 from grasp_bench.errors import ConfigError
 from grasp_bench.pointcloud import transform_points
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
+from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 from grasp_bench.policies.neural.ops import furthest_point_sample, grasp_views, viewpoint_to_matrix
 from grasp_bench.simgraspnet.labels import NUM_ANGLES, ObjectLabels
 
@@ -46,7 +47,6 @@ __all__ = ["TrainConfig", "SimGraspNetDataset", "train", "training_loss"]
 
 log = logging.getLogger(__name__)
 
-GRASPNESS_THRESHOLD = 0.1
 LABEL_RADIUS_M = 0.005  # ECO valid_mask: seed within 5 mm of its label point
 ECO_NUM_ANGLE_CLASSES, ECO_NUM_DEPTH_CLASSES, ECO_NUM_SCORE_CLASSES = 13, 5, 6
 
