@@ -40,3 +40,15 @@ class Observation:
     intrinsics: CameraIntrinsics
     T_world_camera: np.ndarray
     privileged: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_gym(cls, obs: dict, privileged: dict | None = None) -> "Observation":
+        """The Observation of a ClutterClear Gym observation dict (depth, rgb, K, T_world_camera);
+        ``privileged`` is the env's ``info["privileged"]`` for oracle policies, None for the rest."""
+        depth = obs["depth"]
+        K = np.asarray(obs["K"], dtype=np.float64)
+        intrinsics = CameraIntrinsics(width=int(depth.shape[1]), height=int(depth.shape[0]), fx=float(K[0, 0]),
+                                      fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
+        return cls(depth=depth, rgb=obs["rgb"], intrinsics=intrinsics,
+                   T_world_camera=np.array(obs["T_world_camera"], dtype=np.float64),
+                   privileged=dict(privileged) if privileged else {})

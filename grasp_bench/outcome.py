@@ -47,7 +47,7 @@ class AttemptResult:
     """How many of the examined top-ranked grasps passed the clearance and reachability filters."""
     grasp_width_m: float | None = None
     removed: tuple[int, ...] = ()
-    """Scene indices of the objects that left the table (and were removed from the scene)."""
+    """Scene indices of the objects that left the table (the env then removes them from the scene)."""
     detail: str = ""
     extra: dict = field(default_factory=dict)
 

@@ -11,6 +11,7 @@ import grasp_bench
 from grasp_bench.envs.clutter_clear import PolicyFailure
 from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet
+from grasp_bench.observation import Observation
 from helpers import GroundTruthTopDownPolicy
 
 # Warnings of the env checker that we accept, with the reason for each. None at present: the spaces
@@ -48,8 +49,12 @@ def test_observation_has_no_ground_truth_and_is_seeded():
         assert np.array_equal(obs_a[key], obs_b[key]), key
     obs_c, _ = env.reset(seed=4, options={"scene": 1})
     assert not np.array_equal(obs_a["depth"], obs_c["depth"])
-    truth = env.unwrapped.privileged_state()
-    assert set(truth["object_poses"]) == set(range(6))
+    assert "privileged" not in info_a
+    env.close()
+    env = gym.make("ClutterClear-Delicate-v0", privileged=True)
+    obs_p, info_p = env.reset(seed=3, options={"scene": 1})
+    assert np.array_equal(obs_p["depth"], obs_a["depth"])  # asking for ground truth changes no frame
+    assert set(info_p["privileged"]["object_poses"]) == set(range(6))
     env.close()
 
 
@@ -58,8 +63,10 @@ def test_two_failures_in_a_row_truncate():
     env.reset(seed=0, options={"scene": 0})
     _, r, term, trunc, info = env.step(GraspSet.empty())
     assert (r, term, trunc) == (0.0, False, False) and info["attempt"]["outcome"] == "no_grasp_proposed"
+    assert info["end_reason"] is None
     _, r, term, trunc, info = env.step(PolicyFailure("ValueError: boom"))
     assert (term, trunc) == (False, True) and info["consecutive_failures"] == 2
+    assert info["end_reason"] == "two_consecutive_failures" and info["objects_remaining"] == 6
     assert info["attempt"]["outcome"] == "policy_error" and "boom" in info["attempt"]["detail"]
     env.close()
 
@@ -76,18 +83,21 @@ def test_malformed_action_is_a_failed_attempt_not_a_crash():
 
 
 def test_clearing_the_table_terminates(delicate):
-    env = gym.make("ClutterClear-Pile-v0", pile_size=1, executor_mode="arm")
+    env = gym.make("ClutterClear-Pile-v0", pile_size=1, executor_mode="arm", privileged=True)
     policy = GroundTruthTopDownPolicy(delicate)
     for seed in range(20):  # the first pile whose object the simple test grasp can hold
-        env.reset(seed=seed)
-        name = env.unwrapped.privileged_state()["object_names"][0]
+        obs, info = env.reset(seed=seed)
+        name = info["privileged"]["object_names"][0]
         if name in ("lip_balm", "aa_battery", "eraser", "marker", "glue_stick", "small_screwdriver"):
             break
-    obs = env.unwrapped.observation_dataclass(privileged=True)
-    _, reward, terminated, truncated, info = env.step(policy.plan(obs))
+    size_class = delicate.get(name).size_class
+    assert info["size_classes_present"][size_class] == 1 and info["end_reason"] is None
+    _, reward, terminated, truncated, info = env.step(policy.plan(Observation.from_gym(obs, info["privileged"])))
     assert info["attempt"]["outcome"] == "success", info
     assert (reward, terminated, truncated) == (1.0, True, False)
-    assert info["objects_remaining"] == 0
+    assert info["objects_remaining"] == 0 and info["end_reason"] == "cleared"
+    assert info["size_class"] == size_class and info["size_classes_removed"][size_class] == 1
+    assert info["privileged"]["object_poses"] == {}  # the lifted object left the scene
     env.close()
 
 

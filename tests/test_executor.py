@@ -51,7 +51,7 @@ def test_top_down_grasp_on_an_isolated_object_lifts_it(delicate, kinematics, nam
         result = ex.execute(grasp_on(world, delicate, 0), IDENTITY)
         assert result.outcome is Outcome.SUCCESS, result
         assert result.object_name == name and result.removed == (0,)
-        assert world.object_indices == ()
+        assert world.object_indices == (0,)  # judged, not removed: what leaves the scene is the env's call
 
 
 @pytest.mark.parametrize("mode", ["arm", "floating"])
@@ -62,8 +62,7 @@ def test_grasp_of_empty_air_is_an_empty_close(delicate, kinematics, mode):
         T[1, 3] += 0.12  # 12 cm beside the object
         g = top_down_grasp_world(T, (0.02, 0.02, 0.02), 0.03, 0.03)
         result = ex.execute(g, IDENTITY)
-        assert result.outcome is Outcome.EMPTY_CLOSE
-        assert world.object_indices == (0,)
+        assert result.outcome is Outcome.EMPTY_CLOSE and result.removed == ()
 
 
 def test_grasp_driven_into_the_table_fails(delicate, kinematics):
@@ -73,8 +72,7 @@ def test_grasp_driven_into_the_table_fails(delicate, kinematics):
         arr = g.array.copy()
         arr[0, 15] = -0.05  # grasp point 5 cm below the table top
         result = ex.execute(GraspSet(arr), IDENTITY)
-        assert result.outcome is Outcome.UNREACHABLE
-        assert world.object_indices == (0,)
+        assert result.outcome is Outcome.UNREACHABLE and result.removed == ()
 
 
 def test_grasp_out_of_reach_is_unreachable(delicate, kinematics):
@@ -93,8 +91,8 @@ def test_grasp_that_lands_the_fingers_on_the_object_collides(delicate, kinematic
         z0 = world.object_pose(0)[2, 3]
         # 45 mm wide case, hand opened to only 1 + 2 cm: the fingertips come down on its lid.
         result = ex.execute(grasp_on(world, delicate, 0, width=0.01), IDENTITY)
-        assert result.outcome is Outcome.COLLISION
-        assert world.object_indices == (0,)
+        assert result.outcome is Outcome.COLLISION and result.removed == ()
+        ex.retreat()
         assert abs(world.object_pose(0)[2, 3] - z0) < 0.01
 
 

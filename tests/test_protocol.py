@@ -2,9 +2,11 @@
 
 import json
 
+import gymnasium as gym
 import pytest
 
 from grasp_bench.errors import ConfigError
+from grasp_bench.observation import Observation
 from grasp_bench.protocol.metrics import compute_metrics
 from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, load_summary, read_rows, run_suite
 from helpers import GroundTruthTopDownPolicy
@@ -59,6 +61,25 @@ def test_an_interrupted_run_resumes_to_the_same_rows(one_scene_run, tmp_path, de
         run_suite(GroundTruthTopDownPolicy(delicate), config, tmp_path)
     run_suite(GroundTruthTopDownPolicy(delicate), config, tmp_path, resume=True)
     assert _without_timing(read_rows(tmp_path / EPISODES_FILE)) == _without_timing(read_rows(out / EPISODES_FILE))
+
+
+def test_a_users_own_gym_loop_sees_what_the_runner_writes(one_scene_run, delicate):
+    out, _, _ = one_scene_run
+    env = gym.make("ClutterClear-Delicate-v0", privileged=True)
+    policy = GroundTruthTopDownPolicy(delicate)
+    obs, info = env.reset(seed=0, options={"scene": 0})
+    steps, done = [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.plan(Observation.from_gym(obs, info["privileged"])))
+        steps.append({**info["attempt"], "size_class": info["size_class"], "objects_remaining": info["objects_remaining"]})
+        done = terminated or truncated
+    env.close()
+    rows = [r for r in read_rows(out / EPISODES_FILE) if r["seed"] == 0]
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert len(attempts) == len(steps)
+    assert [{k: row[k] for k in step} for row, step in zip(attempts, steps)] == steps
+    episode = next(r for r in rows if r["kind"] == "episode")
+    assert episode["end_reason"] == info["end_reason"] and episode["size_classes_removed"] == info["size_classes_removed"]
 
 
 class _Raises:

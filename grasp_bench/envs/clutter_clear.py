@@ -1,8 +1,10 @@
 """`ClutterClear-*-v0`: clear a cluttered table, one executed grasp per step.
 
 An episode is one scene: reset drops the objects (seeded) and returns the first camera frame; each
-step executes one grasp with the FR3 and returns the next frame. The episode terminates when the table
-is clear and is truncated after two consecutive failures (the FineGrasp protocol) or the attempt cap.
+step executes one grasp with the FR3 and returns the next frame. The env owns the episode: ``evaluate``
+judges each attempt against the rules in ``envs/episode.py`` (terminated when the table is clear,
+truncated after two consecutive failures, the FineGrasp protocol, or at the attempt cap), ``step``
+removes what left the table, and ``info`` carries every per-attempt fact a result row needs.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from grasp_bench.envs.episode import EpisodeCounts, EpisodeStatus, default_attempt_cap, episode_status
 from grasp_bench.errors import ConfigError, GraspBenchError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
@@ -21,8 +24,6 @@ from grasp_bench.outcome import AttemptResult, Outcome
 BACKENDS = ("pybullet",)
 MAX_GRASPS_IN_ACTION = 256
 """Rows of the fixed-size action Box (for spaces tooling); step also accepts any N x 17 array or GraspSet."""
-MAX_CONSECUTIVE_FAILURES = 2
-"""The FineGrasp real-robot protocol: a scene ends when two grasps fail in a row."""
 
 
 MAX_DEPTH_M = 10.0
@@ -46,20 +47,6 @@ class PolicyFailure:
     reason: str
 
 
-@dataclass(frozen=True)
-class EpisodeCounts:
-    """Running tallies of an episode (all JSON-able ints)."""
-
-    attempts: int = 0
-    successes: int = 0
-    consecutive_failures: int = 0
-    objects_initial: int = 0
-    objects_remaining: int = 0
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
 class ClutterClearEnv(gym.Env):
     """A table of small objects, an FR3 with a Franka Hand, and a D435-like camera.
 
@@ -74,10 +61,15 @@ class ClutterClearEnv(gym.Env):
       executor_mode: "arm" (FR3 by IK) or "floating" (a free Franka Hand).
       max_attempts: attempt cap per episode (default: 2 x objects + 2).
       grip_force_n: force cap per finger when closing (N).
+      privileged: put ground truth in ``info["privileged"]`` after every reset and step (oracles only).
     Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4}.
     Action: a GraspSet, or an N x 17 array of GraspNet-1B rows in the camera frame.
-    Privileged ground truth (segmentation, object poses and meshes) is kept out of the observation:
-    read it with ``env.unwrapped.privileged_state()`` (oracle policies only).
+    Privileged ground truth (segmentation, object poses and meshes) is kept out of the observation;
+    oracle policies get it through one explicit channel, ``privileged=True`` (see ``privileged_state``).
+    Info (reset and step): the tallies of ``EpisodeCounts`` (attempts, successes, objects and size
+    classes present / removed) and ``end_reason`` (None while the episode goes on); reset adds the
+    scene spec and the objects rejected at the drop; step adds ``attempt`` (the AttemptResult) and the
+    ``size_class`` of the object it concerned.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
@@ -93,6 +85,7 @@ class ClutterClearEnv(gym.Env):
         executor_mode: str = "arm",
         max_attempts: int | None = None,
         grip_force_n: float = 20.0,
+        privileged: bool = False,
         render_mode: str | None = None,
     ):
         from grasp_bench.robot.description import load_fr3
@@ -122,6 +115,7 @@ class ClutterClearEnv(gym.Env):
         self.noise = noise
         self.render_mode = render_mode
         self.max_attempts = max_attempts
+        self.privileged = bool(privileged)
         self.executor_config = ExecutorConfig(mode=executor_mode, grip_force_n=float(grip_force_n))
         self.robot_description = load_fr3()
         sensor = sensor_model_preset(camera)
@@ -143,6 +137,7 @@ class ClutterClearEnv(gym.Env):
         self._frame = None
         self._counts = EpisodeCounts()
         self._scene_spec = None
+        self._object_set = None
         self._sensor_rng: np.random.Generator | None = None
 
     # -- episode set-up ----------------------------------------------------------------------------
@@ -184,15 +179,16 @@ class ClutterClearEnv(gym.Env):
             self._robot = PyBulletFloatingHand(self._world, self.robot_description)
         self._executor = GraspExecutor(self._world, self._robot, self.executor_config, self._kinematics)
         self._scene_spec = spec
+        self._object_set = object_set
         # One generator per consumer, derived from the episode seed (sensor here; the policy gets its own).
         sensor_seq, self._executor_seq = np.random.SeedSequence([episode_seed, 0x5EED]).spawn(2)
         self._sensor_rng = np.random.default_rng(sensor_seq)
         self._attempt_seed = int(self._executor_seq.generate_state(1)[0])
-        n = len(settled.indices)
-        self._counts = EpisodeCounts(objects_initial=n, objects_remaining=n)
+        self._counts = EpisodeCounts.start([object_set.get(name).size_class for name in settled.object_names])
         self._capture()
-        info = {"scene": spec.to_dict(), "rejected_objects": list(settled.rejected), **self._counts.to_dict()}
-        return self._observation(), info
+        info = {"scene": spec.to_dict(), "rejected_objects": list(settled.rejected), **self._counts.to_dict(),
+                "end_reason": None}
+        return self._observation(), self._with_privileged(info)
 
     # -- helpers -----------------------------------------------------------------------------------
     def _capture(self) -> None:
@@ -207,14 +203,8 @@ class ClutterClearEnv(gym.Env):
             "T_world_camera": np.array(f.T_world_camera, dtype=np.float64),
         }
 
-    def observation_dataclass(self, privileged: bool = False) -> Observation:
-        """The current frame as an Observation (with ground truth in ``privileged`` if asked)."""
-        f = self._frame
-        return Observation(
-            depth=f.depth, rgb=f.rgb, intrinsics=f.intrinsics,
-            T_world_camera=np.array(f.T_world_camera, dtype=np.float64),
-            privileged=self.privileged_state() if privileged else {},
-        )
+    def _with_privileged(self, info: dict) -> dict:
+        return {**info, "privileged": self.privileged_state()} if self.privileged else info
 
     def privileged_state(self) -> dict:
         """Ground truth for oracles: segmentation (H x W, 0 table, i + 1 object i, -1 none), object
@@ -236,30 +226,44 @@ class ClutterClearEnv(gym.Env):
         return self._counts
 
     def _cap(self) -> int:
-        return self.max_attempts if self.max_attempts is not None else 2 * self._counts.objects_initial + 2
+        if self.max_attempts is not None:
+            return self.max_attempts
+        return default_attempt_cap(self._counts.objects_initial)
+
+    def _size_class(self, object_name: str | None) -> str | None:
+        return None if object_name is None else self._object_set.get(object_name).size_class
 
     # -- the step ----------------------------------------------------------------------------------
+    def evaluate(self, result: AttemptResult) -> tuple[EpisodeCounts, EpisodeStatus]:
+        """Judge an executed attempt (its lifted objects already removed) against the episode rules:
+        the tallies after it and whether the episode terminates or is truncated, and why.
+
+        The one place the success contract and the stop rules are applied; it changes nothing."""
+        counts = self._counts.after_attempt(
+            result.outcome.is_success, self._size_class(result.object_name), len(self._world.object_indices)
+        )
+        return counts, episode_status(counts, self._cap())
+
     def step(self, action):
         if self._world is None:
             raise ConfigError("call reset() before step()")
         result = self._attempt(action)
-        c = self._counts
-        success = result.outcome.is_success
-        remaining = len(self._world.object_indices)
-        c = EpisodeCounts(
-            attempts=c.attempts + 1,
-            successes=c.successes + int(success),
-            consecutive_failures=0 if success else c.consecutive_failures + 1,
-            objects_initial=c.objects_initial,
-            objects_remaining=remaining,
-        )
-        self._counts = c
-        terminated = remaining == 0
-        truncated = not terminated and (c.consecutive_failures >= MAX_CONSECUTIVE_FAILURES or c.attempts >= self._cap())
-        if not terminated:
+        # What left the table leaves the scene (a protocol decision), before the robot retreats and
+        # the rest settles: the same order of simulator calls as ever, so episodes stay bit-identical.
+        for index in result.removed:
+            self._world.remove_object(index)
+        self._executor.retreat()
+        self._counts, status = self.evaluate(result)
+        if not status.terminated:
             self._capture()
-        info = {"attempt": result.to_dict(), **c.to_dict()}
-        return self._observation(), float(success), terminated, truncated, info
+        info = {
+            "attempt": result.to_dict(),
+            "size_class": self._size_class(result.object_name),
+            **self._counts.to_dict(),
+            "end_reason": None if status.end_reason is None else status.end_reason.value,
+        }
+        reward = float(result.outcome.is_success)
+        return self._observation(), reward, status.terminated, status.truncated, self._with_privileged(info)
 
     def _attempt(self, action) -> AttemptResult:
         if isinstance(action, PolicyFailure):
@@ -286,9 +290,9 @@ class ClutterClearEnv(gym.Env):
 def scene_observation(scene: int = 0, seed: int = 0, privileged: bool = False, **env_kwargs) -> Observation:
     """The first camera frame of delicate scene ``scene`` under evaluation seed ``seed``, exactly as an
     evaluation would see it (same env, same seeds): for trying a policy on one frame."""
-    env = ClutterClearEnv(suite="delicate", **env_kwargs)
+    env = ClutterClearEnv(suite="delicate", privileged=privileged, **env_kwargs)
     try:
-        env.reset(seed=seed, options={"scene": scene})
-        return env.observation_dataclass(privileged=privileged)
+        obs, info = env.reset(seed=seed, options={"scene": scene})
+        return Observation.from_gym(obs, info.get("privileged"))
     finally:
         env.close()

@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections import defaultdict
 from dataclasses import dataclass
 
-SIZE_CLASSES = ("small", "medium", "large")
+from grasp_bench.scene.object_set import SIZE_CLASSES
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,15 @@ import json
 import os
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.protocol.metrics import SIZE_CLASSES, compute_metrics
+from grasp_bench.observation import Observation
+from grasp_bench.protocol.metrics import compute_metrics
 from grasp_bench.protocol.provenance import file_sha256, versions
 from grasp_bench.protocol.tables import outcome_table, results_table
 
@@ -89,28 +90,39 @@ def _policy_seed(scene: int, seed: int) -> int:
     return int(np.random.SeedSequence([seed, scene, 0x90_11C7]).generate_state(1)[0])
 
 
-def run_suite(
-    policy,
-    config: RunConfig,
-    out_dir: Path,
-    *,
-    resume: bool = False,
-    overwrite: bool = False,
-    on_attempt: Callable[[dict], None] | None = None,
-    env=None,
-) -> dict:
-    """Evaluate ``policy`` on every (scene, seed) of ``config``; returns the summary dict.
+def _env_seed(config: RunConfig, scene: int, seed: int) -> int:
+    """The env's reset seed: the evaluation seed for a fixed suite (the suite derives the drop seed),
+    one seed per (scene, seed) for random piles."""
+    return seed * 1000 + scene if config.suite == "pile" else seed
 
-    ``resume`` keeps the finished episodes of an existing episodes.jsonl and runs the rest;
-    ``overwrite`` starts afresh. Without either, an existing result folder is an error.
-    """
+
+def _suite_scenes(config: RunConfig) -> list[int]:
+    """The scene indices to run, checked against the suite."""
+    from grasp_bench.scene.suites import get_suite
+
+    if config.suite == "pile":
+        return list(config.scenes) if config.scenes is not None else [0]
+    n_scenes = len(get_suite(config.suite).scenes)
+    scenes = list(config.scenes) if config.scenes is not None else list(range(n_scenes))
+    bad = [s for s in scenes if not 0 <= s < n_scenes]
+    if bad:
+        raise ConfigError(f"suite '{config.suite}' has scenes 0..{n_scenes - 1}; got {bad}")
+    return scenes
+
+
+def make_env(config: RunConfig, privileged: bool = False):
+    """The registered Gym env that ``config`` describes (``privileged``: ground truth in ``info``)."""
     import gymnasium as gym
 
-    from grasp_bench.envs.clutter_clear import PolicyFailure
+    kwargs = dict(noise=config.noise, camera=config.camera, executor_mode=config.executor_mode,
+                  backend=config.backend, grip_force_n=config.grip_force_n, privileged=privileged)
+    if config.suite == "pile":
+        return gym.make("ClutterClear-Pile-v0", object_set=config.object_set, pile_size=config.pile_size, **kwargs)
+    return gym.make("ClutterClear-Delicate-v0", suite=config.suite, **kwargs)
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows_path = out_dir / EPISODES_FILE
+
+def _open_rows(rows_path: Path, resume: bool, overwrite: bool) -> tuple[_RowWriter, set[tuple[int, int]]]:
+    """A writer for ``rows_path`` and the (scene, seed) episodes it already holds (kept on ``resume``)."""
     done: set[tuple[int, int]] = set()
     kept: list[dict] = []
     if rows_path.exists() and not overwrite:
@@ -124,98 +136,75 @@ def run_suite(
     writer = _RowWriter(rows_path, "w")
     for row in kept:
         writer.write(row)
+    return writer, done
 
-    own_env = env is None
-    if own_env:
-        kwargs = dict(noise=config.noise, camera=config.camera, executor_mode=config.executor_mode,
-                      backend=config.backend, grip_force_n=config.grip_force_n)
-        if config.suite == "pile":
-            env = gym.make("ClutterClear-Pile-v0", object_set=config.object_set, pile_size=config.pile_size, **kwargs)
-        else:
-            env = gym.make("ClutterClear-Delicate-v0", suite=config.suite, **kwargs)
-    base = env.unwrapped
-    if config.suite == "pile":
-        scenes = list(config.scenes) if config.scenes is not None else [0]
-    else:
-        n_scenes = len(base._suite.scenes)
-        scenes = list(config.scenes) if config.scenes is not None else list(range(n_scenes))
-        bad = [s for s in scenes if not 0 <= s < n_scenes]
-        if bad:
-            raise ConfigError(f"suite '{config.suite}' has scenes 0..{n_scenes - 1}; got {bad}")
-    needs_gt = bool(getattr(policy, "requires_privileged", False))
+
+def run_suite(
+    policy,
+    config: RunConfig,
+    out_dir: Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    on_attempt: Callable[[dict], None] | None = None,
+) -> dict:
+    """Evaluate ``policy`` on every (scene, seed) of ``config``; returns the summary dict.
+
+    ``resume`` keeps the finished episodes of an existing episodes.jsonl and runs the rest;
+    ``overwrite`` starts afresh. Without either, an existing result folder is an error.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scenes = _suite_scenes(config)
+    writer, done = _open_rows(out_dir / EPISODES_FILE, resume, overwrite)
+    env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)))
     try:
         for scene in scenes:
             for seed in config.seeds:
                 if (scene, seed) in done:
                     continue
-                options = {"scene": scene} if config.suite != "pile" else {}
-                pile_seed = seed if config.suite != "pile" else seed * 1000 + scene
-                _, info = env.reset(seed=pile_seed, options=options)
-                spec = base.scene_spec
-                policy.reset(_policy_seed(scene, seed))
-                from grasp_bench.scene.object_set import load_object_set
-
-                object_set = load_object_set(spec.object_set)
-                present_classes = {cls: 0 for cls in SIZE_CLASSES}
-                for i in base._world.object_indices:
-                    present_classes[object_set.get(spec.objects[i]).size_class] += 1
-                removed_classes = {cls: 0 for cls in SIZE_CLASSES}
-                attempt = 0
-                end_reason = ""
-                while True:
-                    observation = base.observation_dataclass(privileged=needs_gt)
-                    t0 = time.perf_counter()
-                    try:
-                        action = policy.plan(observation)
-                    except Exception as exc:  # a faulty policy fails this attempt, never the run
-                        action = PolicyFailure(f"{type(exc).__name__}: {exc}".strip()[:500])
-                        tb = traceback.format_exc(limit=3)
-                    else:
-                        tb = None
-                    plan_s = time.perf_counter() - t0
-                    t1 = time.perf_counter()
-                    _, reward, terminated, truncated, step_info = env.step(action)
-                    step_s = time.perf_counter() - t1
-                    result = step_info["attempt"]
-                    size_class = None
-                    if result["object_name"] is not None:
-                        size_class = object_set.get(result["object_name"]).size_class
-                        if result["outcome"] == "success":
-                            removed_classes[size_class] += 1
-                    row = {
-                        "kind": "attempt", "policy": config.policy, "suite": config.suite,
-                        "scene": scene, "scene_name": spec.name, "seed": seed, "attempt": attempt,
-                        **result, "size_class": size_class,
-                        "objects_remaining": step_info["objects_remaining"],
-                        "timing": {"plan_s": round(plan_s, 4), "step_s": round(step_s, 4)},
-                    }
-                    if tb:
-                        row["traceback"] = tb
+                for row in run_episode(env, policy, config, scene, seed):
                     writer.write(row)
-                    if on_attempt is not None:
+                    if on_attempt is not None and row["kind"] == "attempt":
                         on_attempt(row)
-                    attempt += 1
-                    if terminated or truncated:
-                        counts = base.counts
-                        end_reason = ("cleared" if terminated else
-                                      "two_consecutive_failures" if counts.consecutive_failures >= 2 else "attempt_cap")
-                        break
-                counts = base.counts
-                writer.write({
-                    "kind": "episode", "policy": config.policy, "suite": config.suite, "scene": scene,
-                    "scene_name": spec.name, "seed": seed, "scene_spec": spec.to_dict(),
-                    "objects_initial": counts.objects_initial,
-                    "objects_removed_by_success": counts.successes,
-                    "objects_remaining": counts.objects_remaining,
-                    "attempts": counts.attempts, "successes": counts.successes,
-                    "cleared": counts.objects_remaining == 0, "end_reason": end_reason,
-                    "size_classes_present": present_classes, "size_classes_removed": removed_classes,
-                })
     finally:
         writer.close()
-        if own_env:
-            env.close()
+        env.close()
     return write_summary(out_dir, config)
+
+
+def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterator[dict]:
+    """One episode through the public Gym API: yields each attempt's row as it happens, then the
+    episode's row. Every fact in a row comes from the env's ``info``; this loop only times and writes."""
+    from grasp_bench.envs.clutter_clear import PolicyFailure
+
+    obs, info = env.reset(seed=_env_seed(config, scene, seed), options={} if config.suite == "pile" else {"scene": scene})
+    policy.reset(_policy_seed(scene, seed))
+    head = {"policy": config.policy, "suite": config.suite, "scene": scene, "scene_name": info["scene"]["name"],
+            "seed": seed}
+    first, done = info, False
+    while not done:
+        observation = Observation.from_gym(obs, info.get("privileged"))
+        t0 = time.perf_counter()
+        try:
+            action, tb = policy.plan(observation), None
+        except Exception as exc:  # a faulty policy fails this attempt, never the run
+            action = PolicyFailure(f"{type(exc).__name__}: {exc}".strip()[:500])
+            tb = traceback.format_exc(limit=3)
+        t1 = time.perf_counter()
+        obs, _, terminated, truncated, info = env.step(action)
+        timing = {"plan_s": round(t1 - t0, 4), "step_s": round(time.perf_counter() - t1, 4)}
+        done = terminated or truncated
+        row = {"kind": "attempt", **head, "attempt": info["attempts"] - 1, **info["attempt"],
+               "size_class": info["size_class"], "objects_remaining": info["objects_remaining"], "timing": timing}
+        yield row if tb is None else {**row, "traceback": tb}
+    yield {
+        "kind": "episode", **head, "scene_spec": first["scene"],
+        "objects_initial": info["objects_initial"], "objects_removed_by_success": info["successes"],
+        "objects_remaining": info["objects_remaining"], "attempts": info["attempts"], "successes": info["successes"],
+        "cleared": info["objects_remaining"] == 0, "end_reason": info["end_reason"],
+        "size_classes_present": info["size_classes_present"], "size_classes_removed": info["size_classes_removed"],
+    }
 
 
 def write_summary(out_dir: Path, config: RunConfig) -> dict:

@@ -9,6 +9,8 @@ Steps (one attempt):
    force-capped close, lift, hold; the arm and fingers are simulated bodies that can push objects;
 4. judge on the objects themselves (never on finger width): lifted above a threshold, off the table,
    touching both fingers through the hold.
+The executor reports which objects left the table but removes none: what leaves the scene is the
+episode's decision (``ClutterClearEnv``), after which ``retreat`` sends the robot home.
 """
 
 from __future__ import annotations
@@ -259,6 +261,8 @@ class GraspExecutor:
             self.filter = GraspFilter(self.config, None, np.eye(4))
             self.motion = HandMotion(robot)
         self.dt = world.physics.time_step_s
+        self._away = False
+        """True from an attempt that moved the robot until ``retreat``."""
 
     # -- helpers -----------------------------------------------------------------------------------
     def _robot_in_contact(self, force_limit: float | None) -> bool:
@@ -365,12 +369,17 @@ class GraspExecutor:
         return self._finish(AttemptResult(Outcome.SUCCESS, object_index=obj, object_name=name(obj), **base), z_before)
 
     def _finish(self, result: AttemptResult, z_before: dict[int, float]) -> AttemptResult:
-        """Remove whatever left the table, send the robot home, let the rest settle."""
-        removed = tuple(sorted(self._lifted(z_before))) if z_before else ()
-        for index in removed:
-            self.world.remove_object(index)
+        """Record what left the table; the robot stays where the attempt ended until ``retreat``."""
+        self._away = True
+        return replace(result, removed=tuple(sorted(self._lifted(z_before))))
+
+    def retreat(self) -> None:
+        """Send the robot home with open fingers and let the remaining objects settle; a no-op when
+        the last attempt never moved the robot (no grasp, none reachable)."""
+        if not self._away:
+            return
+        self._away = False
         self.motion.home()
         self.robot.reset_fingers(2 * self.robot.description.finger_max_m)
         if self.world.object_indices:
             self.world.settle(min_time_s=0.1, timeout_s=self.config.settle_after_s)
-        return replace(result, removed=removed)

@@ -37,17 +37,18 @@ def write_scene_files(suite: str, scene: int, seed: int, noise: str, camera: str
     import gymnasium as gym
     from PIL import Image
 
+    from grasp_bench.observation import Observation
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    env = gym.make("ClutterClear-Delicate-v0", suite=suite, noise=noise, camera=camera)
+    env = gym.make("ClutterClear-Delicate-v0", suite=suite, noise=noise, camera=camera, privileged=True)
     try:
-        _, info = env.reset(seed=seed, options={"scene": scene})
-        base = env.unwrapped
-        frame = base._frame
-        truth = base.privileged_state()
-        spec = base.scene_spec
+        obs, info = env.reset(seed=seed, options={"scene": scene})
     finally:
         env.close()
+    frame = Observation.from_gym(obs, info["privileged"])
+    truth = frame.privileged
+    segmentation = truth["segmentation"]
     written = []
 
     def save(name: str, writer) -> None:
@@ -56,7 +57,7 @@ def write_scene_files(suite: str, scene: int, seed: int, noise: str, camera: str
         written.append(path)
 
     save("scene.json", lambda p: p.write_text(json.dumps({
-        "spec": spec.to_dict(),
+        "spec": info["scene"],
         "objects": {str(i): {"name": truth["object_names"][i], "segment_id": i + 1,
                              "T_world_object": np.round(truth["object_poses"][i], 9).tolist()}
                     for i in sorted(truth["object_names"])},
@@ -70,8 +71,8 @@ def write_scene_files(suite: str, scene: int, seed: int, noise: str, camera: str
         "frames": "camera frame OpenCV (x right, y down, z forward); world z up, table top z = 0; metres",
     }, indent=2)))
     save("depth.npy", lambda p: np.save(p, frame.depth))
-    save("segmentation.npy", lambda p: np.save(p, frame.segmentation))
+    save("segmentation.npy", lambda p: np.save(p, segmentation))
     save("rgb.png", lambda p: Image.fromarray(frame.rgb).save(p))
-    preview = np.concatenate([frame.rgb, depth_preview(frame.depth), segmentation_preview(frame.segmentation)], axis=1)
+    preview = np.concatenate([frame.rgb, depth_preview(frame.depth), segmentation_preview(segmentation)], axis=1)
     save("preview.png", lambda p: Image.fromarray(preview).save(p))
     return written
