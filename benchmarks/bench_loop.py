@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from grasp_bench.config import resolve
 from grasp_bench.policies.registry import make_policy
 from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, read_rows, run_suite
 
@@ -57,7 +58,8 @@ def main() -> None:
         policy = make_policy(args.policy)
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
-            run_suite(policy, RunConfig(policy=args.policy, seeds=tuple(args.seeds), executor_mode=mode), Path(tmp))
+            bench = resolve(executor_mode=mode)
+            run_suite(policy, RunConfig(policy=args.policy, seeds=tuple(args.seeds), bench=bench), Path(tmp))
             wall = time.perf_counter() - t
             rows = read_rows(Path(tmp) / EPISODES_FILE)
         result["modes"][mode] = summarise(rows, wall)

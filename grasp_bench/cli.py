@@ -8,30 +8,11 @@ import logging
 import sys
 from pathlib import Path
 
+from grasp_bench.cli_args import add_config_arguments, config_from_args, parse_seeds
+from grasp_bench.config import BenchConfig, flatten
 from grasp_bench.errors import GraspBenchError
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
-
-
-def _seeds(text: list[str]) -> tuple[int, ...]:
-    """Seeds as "0 1 2", "0,1,2" or a range "0-4"."""
-    seeds: list[int] = []
-    for chunk in text:
-        for part in chunk.split(","):
-            part = part.strip()
-            if not part:
-                continue
-            try:
-                if "-" in part[1:]:
-                    lo, hi = part.split("-", 1)
-                    seeds.extend(range(int(lo), int(hi) + 1))
-                else:
-                    seeds.append(int(part))
-            except ValueError:
-                raise argparse.ArgumentTypeError(f"seeds are whole numbers >= 0 (e.g. 0 1 2 or 0-4), got {part!r}")
-    if not seeds or any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError("seeds are whole numbers >= 0 (e.g. 0 1 2 or 0-4)")
-    return tuple(dict.fromkeys(seeds))
 
 
 def _policy_args(pairs: list[str]) -> dict[str, str]:
@@ -82,15 +63,13 @@ def cmd_evaluate(args) -> int:
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     if checkpoint is not None and not checkpoint.is_file():
         raise GraspBenchError(f"checkpoint {checkpoint} does not exist")
+    bench = config_from_args(args)  # settings are checked before a policy loads its weights
     policy = make_policy(args.policy, options, checkpoint=checkpoint)
     config = RunConfig(
-        policy=args.policy, suite=args.suite, seeds=args.seeds,
-        scenes=tuple(args.scenes) if args.scenes is not None else None,
-        noise=args.noise, camera=args.camera, executor_mode=args.executor, backend=args.backend,
-        policy_options=options, checkpoint=str(checkpoint) if checkpoint else None,
-        pile_size=args.pile_size, object_set=args.object_set, grip_force_n=args.grip_force,
+        policy=args.policy, seeds=args.seeds, scenes=tuple(args.scenes) if args.scenes is not None else None,
+        policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench,
     )
-    bar = tqdm(desc=f"{args.policy} on {args.suite}", unit="attempt", disable=args.quiet or not sys.stderr.isatty())
+    bar = tqdm(desc=f"{args.policy} on {config.suite}", unit="attempt", disable=args.quiet or not sys.stderr.isatty())
     successes = [0]
 
     def on_attempt(row: dict) -> None:
@@ -156,11 +135,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("scene", help="build one scene and write what the camera sees (spec, depth, RGB, preview)")
-    p.add_argument("--suite", default="delicate")
+    defaults = flatten(BenchConfig())
+    p.add_argument("--suite", help=f"a fixed suite (default: {defaults['scene.suite']})")
     p.add_argument("--scene", type=int, default=0, help="scene index in the suite (0-based)")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed (0 = the canonical layout)")
-    p.add_argument("--noise", default="fast", help="sensor noise tier: ideal, fast")
-    p.add_argument("--camera", default="d435_848x480", help="d435_848x480 or graspnet_1280x720")
+    p.add_argument("--noise", help=f"sensor noise tier: ideal, fast (default: {defaults['sensor.noise']})")
+    p.add_argument("--camera", help=f"d435_848x480 or graspnet_1280x720 (default: {defaults['sensor.camera']})")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_scene)
 
@@ -168,16 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", required=True)
     p.add_argument("--policy-arg", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--checkpoint")
-    p.add_argument("--suite", default="delicate", help="delicate, or pile")
     p.add_argument("--scenes", type=int, nargs="+", help="scene indices (default: all)")
     p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4")
-    p.add_argument("--noise", default="fast")
-    p.add_argument("--camera", default="d435_848x480")
-    p.add_argument("--executor", default="arm", help="arm (FR3) or floating (free Franka Hand)")
-    p.add_argument("--backend", default="pybullet")
-    p.add_argument("--object-set", default="delicate", help="object set for --suite pile")
-    p.add_argument("--pile-size", type=int, default=6)
-    p.add_argument("--grip-force", type=float, default=20.0, help="force cap per finger when closing (N)")
+    add_config_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
@@ -222,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "seeds", None) is not None and args.command == "evaluate":
         try:
-            args.seeds = _seeds(args.seeds)
+            args.seeds = parse_seeds(args.seeds)
         except argparse.ArgumentTypeError as exc:
             parser.error(str(exc))
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

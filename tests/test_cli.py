@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from grasp_bench.cli import main
+from grasp_bench.config import BenchConfig, with_overrides
+from grasp_bench.protocol.runner import EPISODES_FILE, read_rows
 from helpers import write_plugin_distribution
 
 
@@ -53,6 +55,16 @@ def test_evaluate_on_one_scene_writes_rows_summary_and_table(tmp_path, capsys):
         (["evaluate", "--policy", "antipodal", "--noise", "perfect", "--out", "x"], "noise tier"),
         (["evaluate", "--policy", "gsnet", "--checkpoint", "missing.tar", "--out", "x"], "does not exist"),
         (["scene", "--scene", "9", "--out", "x"], "scenes 0..4"),
+        (["evaluate", "--policy", "random", "--set", "executor.lift_height=0.2", "--out", "x"],
+         "unknown config key 'executor.lift_height' (did you mean 'lift_height_m'?)"),
+        (["evaluate", "--policy", "random", "--set", "executor.lift_height_m=high", "--out", "x"],
+         "executor.lift_height_m takes a finite float, got 'high'"),
+        (["evaluate", "--policy", "random", "--set", "executor.lift_height_m=0.05", "--out", "x"],
+         "lift_success_m must be smaller than lift_height_m"),
+        (["evaluate", "--policy", "random", "--set", "sensor.mount=1", "--out", "x"], "sensor.mount is a section"),
+        (["evaluate", "--policy", "random", "--set", "lift_height_m", "--out", "x"], "SECTION.FIELD=VALUE"),
+        (["evaluate", "--policy", "random", "--noise", "ideal", "--set", "sensor.noise=fast", "--out", "x"],
+         "disagree"),
         (["show", "nowhere"], "episodes.jsonl"),
     ],
 )
@@ -61,6 +73,18 @@ def test_bad_arguments_give_one_clear_error_and_a_nonzero_exit(argv, message, ca
     assert main(argv) != 0
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_set_reaches_the_env_and_the_summary_records_the_whole_tree(tmp_path):
+    out = tmp_path / "capped"
+    assert main(["evaluate", "--policy", "random", "--scenes", "0", "--seeds", "0", "--quiet",
+                 "--set", "protocol.max_attempts=1", "--set", "sensor.mount.eye=0.75,0,0.4330127018922193",
+                 "--out", str(out)]) == 0
+    rows = read_rows(out / EPISODES_FILE)
+    assert [r["kind"] for r in rows] == ["attempt", "episode"] and rows[-1]["end_reason"] == "attempt_cap"
+    bench = json.loads((out / "summary.json").read_text())["config"]["bench"]
+    expected = with_overrides(BenchConfig(), {"protocol.max_attempts": 1}).to_dict()
+    assert bench == expected  # every field, the mount written back as the default it equals
 
 
 def test_bad_seeds_are_a_usage_error(capsys):

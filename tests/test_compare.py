@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import random
 import shutil
@@ -11,6 +10,7 @@ import numpy as np
 import pytest
 
 from grasp_bench.cli import main
+from grasp_bench.config import BenchConfig, flatten
 from grasp_bench.errors import ConfigError, GraspBenchError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.policies.registry import make_policy
@@ -199,14 +199,21 @@ def test_a_unit_twice_is_refused(tmp_path):
 
 
 # -- refusals --------------------------------------------------------------------------------------
+def _setting(section, name, value):
+    """An edit of a summary: one setting of its config tree."""
+    return lambda s: s["config"]["bench"][section].update({name: value})
+
+
 @pytest.mark.parametrize("field, edit", [
-    ("suite", lambda s: s["config"].update(suite="pile")),
+    ("suite", _setting("scene", "suite", "pile")),
     ("seeds", lambda s: s["config"].update(seeds=[0, 1, 2])),
     ("object_set content hash", lambda s: s["object_set"].update(content_hash="deadbeef")),
-    ("noise tier", lambda s: s["config"].update(noise="ideal")),
-    ("camera", lambda s: s["config"].update(camera="graspnet_1280x720")),
-    ("executor mode", lambda s: s["config"].update(executor_mode="floating")),
-    ("backend", lambda s: s["config"].update(backend="sapien")),
+    ("noise tier", _setting("sensor", "noise", "ideal")),
+    ("camera", _setting("sensor", "camera", "graspnet_1280x720")),
+    ("executor mode", _setting("executor", "mode", "floating")),
+    ("backend", _setting("physics", "backend", "sapien")),
+    ("grip force (N)", _setting("executor", "grip_force_n", 30.0)),
+    ("executor.lift_height_m", _setting("executor", "lift_height_m", 0.15)),
     ("pybullet version", lambda s: s["versions"].update(pybullet="3.2.6")),
     ("grasp_bench version", lambda s: s["versions"].update(grasp_bench="9.9.9")),
 ])
@@ -221,21 +228,43 @@ def test_results_of_different_protocols_are_refused(runs, tmp_path, capsys, fiel
     assert f"{field} differs" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", sorted(f.name for f in dataclasses.fields(RunConfig)
-                                        if f.name not in {"policy", "policy_options", "checkpoint", "seeds", "scenes"}))
-def test_every_protocol_setting_of_the_run_config_must_agree(runs, tmp_path, name):
+@pytest.mark.parametrize("path", sorted(flatten(BenchConfig())))
+def test_every_setting_of_the_config_tree_must_agree(runs, tmp_path, path):
     good, bad = runs
-    value = json.loads((good / SUMMARY_JSON).read_text())["config"][name]
-    other = _copy(bad, tmp_path / "other",
-                  lambda s: s["config"].update({name: value + 1 if isinstance(value, (int, float)) else f"{value}-x"}))
+
+    def edit(summary):
+        *sections, name = path.split(".")
+        node = summary["config"]["bench"]
+        for section in sections:
+            node = node[section]
+        value = node[name]
+        node[name] = (not value if isinstance(value, bool) else value + 1 if isinstance(value, (int, float))
+                      else [v + 1 for v in value] if isinstance(value, list) else f"{value}-x")
+
+    other = _copy(bad, tmp_path / "other", edit)
     with pytest.raises(IncomparableResultsError, match="differs"):
         compare_results([good, other])
 
 
 def test_a_summary_without_a_newer_setting_reads_as_its_default(runs, tmp_path):
     good, bad = runs
-    older = _copy(bad, tmp_path / "older", lambda s: s["config"].pop("pile_size"))
+    older = _copy(bad, tmp_path / "older", lambda s: s["config"]["bench"]["scene"].pop("pile_size"))
     assert compare_results([good, older])["comparisons"][0]["metrics"]
+
+
+def test_a_summary_from_before_the_config_tree_compares_with_a_new_one(runs, tmp_path):
+    good, bad = runs
+
+    def flat(summary):  # the layout of summaries written before the tree: flat keys, some missing
+        summary["config"].pop("bench")
+        summary["config"].update(suite="delicate", noise="fast", camera="d435_848x480", executor_mode="arm",
+                                 backend="pybullet", pile_size=6, object_set="delicate", grip_force_n=20.0)
+
+    older = _copy(bad, tmp_path / "older", flat)
+    assert compare_results([good, older])["comparisons"][0]["metrics"]
+    ideal = _copy(bad, tmp_path / "ideal", lambda s: (flat(s), s["config"].update(noise="ideal")))
+    with pytest.raises(IncomparableResultsError, match="noise tier differs"):
+        compare_results([good, ideal])
 
 
 def test_different_episodes_are_refused(tmp_path):
@@ -283,9 +312,12 @@ def test_gate_specs_are_checked(capsys, runs):
 def test_compare_evaluates_policies_first(tmp_path, capsys):
     code = main(["compare", "--policy", "random", "--policy-arg", "num_grasps=10", "--policy", "random",
                  "--policy-arg", "num_grasps=10", "--scenes", "0", "--seeds", "0", "--out", str(tmp_path),
-                 "--fail-if-worse", "success_rate"])
+                 "--grip-force", "25", "--pile-size", "4", "--fail-if-worse", "success_rate"])
     assert code == EXIT_OK
     assert sorted(p.name for p in tmp_path.iterdir()) == ["0-random", "1-random"]
+    for folder in tmp_path.iterdir():  # every setting reaches the runs compare makes
+        bench = json.loads((folder / SUMMARY_JSON).read_text())["config"]["bench"]
+        assert bench["executor"]["grip_force_n"] == 25.0 and bench["scene"]["pile_size"] == 4
     assert "no detectable difference" in capsys.readouterr().out
     assert main(["compare", "--policy", "random", "--scenes", "0", "--seeds", "0"]) == EXIT_CANNOT_COMPARE
     assert "--out" in capsys.readouterr().err

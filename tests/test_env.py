@@ -101,6 +101,16 @@ def test_clearing_the_table_terminates(delicate):
     env.close()
 
 
+def test_the_env_takes_the_config_tree_and_its_shorthands():
+    env = gym.make("ClutterClear-Delicate-v0", config={"executor": {"mode": "floating", "lift_height_m": 0.15}},
+                   noise="ideal")
+    config = env.unwrapped.config
+    assert (config.executor.mode, config.executor.lift_height_m, config.sensor.noise) == ("floating", 0.15, "ideal")
+    env.close()
+    with pytest.raises(ConfigError, match="disagrees"):
+        gym.make("ClutterClear-Pile-v0", config={"scene": {"suite": "delicate"}})
+
+
 def test_bad_env_arguments_are_clear_errors():
     with pytest.raises(ConfigError, match="noise tier"):
         gym.make("ClutterClear-Delicate-v0", noise="perfect")

@@ -5,6 +5,7 @@ import json
 import gymnasium as gym
 import pytest
 
+from grasp_bench.config import BenchConfig
 from grasp_bench.errors import ConfigError
 from grasp_bench.observation import Observation
 from grasp_bench.protocol.metrics import compute_metrics
@@ -35,6 +36,7 @@ def test_runner_writes_rows_summary_and_table(one_scene_run):
     assert stored["metrics"] == summary["metrics"] == compute_metrics(rows)
     assert stored["versions"]["pybullet"] and stored["object_set"]["content_hash"] == load_object_hash()
     assert stored["config"]["seeds"] == [0, 1]
+    assert stored["config"]["bench"] == BenchConfig().to_dict()  # every setting, defaults included
     table = (out / "summary.md").read_text()
     assert "| delicate-0 |" in table and "success rate" in table and "completion rate" in table
 

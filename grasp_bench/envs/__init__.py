@@ -13,4 +13,4 @@ def register_envs() -> None:
     if "ClutterClear-Delicate-v0" not in gym.registry:
         gym.register(id="ClutterClear-Delicate-v0", entry_point=entry, kwargs={"suite": "delicate"})
     if "ClutterClear-Pile-v0" not in gym.registry:
-        gym.register(id="ClutterClear-Pile-v0", entry_point=entry, kwargs={"suite": "pile", "pile_size": 6})
+        gym.register(id="ClutterClear-Pile-v0", entry_point=entry, kwargs={"suite": "pile"})

@@ -21,13 +21,8 @@ from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.outcome import AttemptResult, Outcome
 
-BACKENDS = ("pybullet",)
 MAX_GRASPS_IN_ACTION = 256
 """Rows of the fixed-size action Box (for spaces tooling); step also accepts any N x 17 array or GraspSet."""
-
-
-MAX_DEPTH_M = 10.0
-"""Largest depth the camera reports (the D435 noise model's max range)."""
 
 
 def _action_space() -> gym.spaces.Box:
@@ -50,17 +45,13 @@ class PolicyFailure:
 class ClutterClearEnv(gym.Env):
     """A table of small objects, an FR3 with a Franka Hand, and a D435-like camera.
 
-    Keyword arguments (all recorded in the env spec):
-      suite: "delicate" (5 fixed scenes; pick with ``reset(options={"scene": k})``) or "pile"
-        (random piles of ``pile_size`` objects of ``object_set``).
-      object_set: object set name or folder (piles only; the delicate suite uses its own).
-      pile_size: objects per random pile.
-      backend: physics backend ("pybullet").
-      noise: sensor noise tier ("ideal", "fast").
-      camera: intrinsics preset ("d435_848x480", "graspnet_1280x720").
-      executor_mode: "arm" (FR3 by IK) or "floating" (a free Franka Hand).
-      max_attempts: attempt cap per episode (default: 2 x objects + 2).
-      grip_force_n: force cap per finger when closing (N).
+    Keyword arguments (all recorded in the env spec, all JSON-able):
+      config: the settings tree (``grasp_bench.config.BenchConfig`` or its ``to_dict()``, partial
+        trees allowed: missing fields keep their defaults).
+      suite, object_set, pile_size, backend, noise, camera, executor_mode, max_attempts, grip_force_n:
+        shorthands of the tree's most used fields (``grasp_bench.config.SHORTHANDS``; None: the
+        tree's value). ``suite`` is "delicate" (5 fixed scenes; pick with ``reset(options={"scene":
+        k})``) or "pile" (random piles of ``pile_size`` objects of ``object_set``).
       privileged: put ground truth in ``info["privileged"]`` after every reset and step (oracles only).
     Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4}.
     Action: a GraspSet, or an N x 17 array of GraspNet-1B rows in the camera frame.
@@ -76,54 +67,43 @@ class ClutterClearEnv(gym.Env):
 
     def __init__(
         self,
-        suite: str = "delicate",
-        object_set: str = "delicate",
-        pile_size: int = 6,
-        backend: str = "pybullet",
-        noise: str = "fast",
-        camera: str = "d435_848x480",
-        executor_mode: str = "arm",
+        config: dict | None = None,
+        suite: str | None = None,
+        object_set: str | None = None,
+        pile_size: int | None = None,
+        backend: str | None = None,
+        noise: str | None = None,
+        camera: str | None = None,
+        executor_mode: str | None = None,
         max_attempts: int | None = None,
-        grip_force_n: float = 20.0,
+        grip_force_n: float | None = None,
         privileged: bool = False,
         render_mode: str | None = None,
     ):
+        from grasp_bench.config import resolve
         from grasp_bench.robot.description import load_fr3
-        from grasp_bench.robot.executor import ExecutorConfig
         from grasp_bench.scene.suites import get_suite
         from grasp_bench.sensors.camera import D435Camera
         from grasp_bench.sensors.intrinsics import sensor_model_preset
-        from grasp_bench.sensors.noise import check_tier
 
-        if backend not in BACKENDS:
-            raise ConfigError(
-                f"unknown backend {backend!r}; available: {', '.join(BACKENDS)} (the SAPIEN backend is not built yet)"
-            )
-        if suite != "pile":
-            self._suite = get_suite(suite)
-        else:
-            self._suite = None
-        check_tier(noise)
+        self.config = resolve(config, suite=suite, object_set=object_set, pile_size=pile_size, backend=backend,
+                              noise=noise, camera=camera, executor_mode=executor_mode, max_attempts=max_attempts,
+                              grip_force_n=grip_force_n)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be None or one of {self.metadata['render_modes']}")
-        if max_attempts is not None and (not isinstance(max_attempts, int) or max_attempts < 1):
-            raise ConfigError(f"max_attempts must be a positive int or None, got {max_attempts!r}")
-        self.suite_name = suite
-        self.object_set_ref = object_set
-        self.pile_size = pile_size
-        self.backend = backend
-        self.noise = noise
+        scene = self.config.scene
+        self._suite = get_suite(scene.suite) if scene.suite != "pile" else None
         self.render_mode = render_mode
-        self.max_attempts = max_attempts
         self.privileged = bool(privileged)
-        self.executor_config = ExecutorConfig(mode=executor_mode, grip_force_n=float(grip_force_n))
         self.robot_description = load_fr3()
-        sensor = sensor_model_preset(camera)
-        self.camera = D435Camera(sensor_model=sensor, noise_tier=noise)
+        sensor_config = self.config.sensor
+        sensor = sensor_model_preset(sensor_config.camera)
+        self.camera = D435Camera(sensor_model=sensor, mount=sensor_config.mount, noise_tier=sensor_config.noise,
+                                 noise_params=sensor_config.noise_params)
         h, w = sensor.intrinsics.height, sensor.intrinsics.width
         self.observation_space = gym.spaces.Dict(
             {
-                "depth": gym.spaces.Box(0.0, MAX_DEPTH_M, (h, w), np.float32),
+                "depth": gym.spaces.Box(0.0, sensor_config.noise_params.max_range_m, (h, w), np.float32),
                 "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
                 "K": gym.spaces.Box(0.0, 1e4, (3, 3), np.float64),
                 "T_world_camera": gym.spaces.Box(-10.0, 10.0, (4, 4), np.float64),
@@ -151,8 +131,8 @@ class ClutterClearEnv(gym.Env):
         if self._suite is not None:
             scene = options.get("scene", seed % len(self._suite.scenes))
             return self._suite.scene_spec(int(scene), seed)
-        size = int(options.get("pile_size", self.pile_size))
-        return random_pile_spec(self.object_set_ref, size, seed)
+        size = int(options.get("pile_size", self.config.scene.pile_size))
+        return random_pile_spec(self.config.scene.object_set, size, seed)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -167,17 +147,17 @@ class ClutterClearEnv(gym.Env):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
         spec = self._scene_spec_for(episode_seed, dict(options or {}))
         object_set = load_object_set(spec.object_set)
-        settled = settle_scene(spec, object_set=object_set)
+        settled = settle_scene(spec, physics=self.config.physics, object_set=object_set)
         self.close()
-        self._world = PyBulletWorld()
+        self._world = PyBulletWorld(self.config.physics)
         populate(self._world, settled, object_set)
-        if self.executor_config.mode == "arm":
+        if self.config.executor.mode == "arm":
             self._robot = PyBulletRobot(self._world, self.robot_description)
             if self._kinematics is None:
                 self._kinematics = FR3Kinematics(self.robot_description)
         else:
             self._robot = PyBulletFloatingHand(self._world, self.robot_description)
-        self._executor = GraspExecutor(self._world, self._robot, self.executor_config, self._kinematics)
+        self._executor = GraspExecutor(self._world, self._robot, self.config.executor, self._kinematics)
         self._scene_spec = spec
         self._object_set = object_set
         # One generator per consumer, derived from the episode seed (sensor here; the policy gets its own).
@@ -195,10 +175,12 @@ class ClutterClearEnv(gym.Env):
         self._frame = self.camera.capture(self._world.mesh_instances(), self._sensor_rng)
 
     def _observation(self) -> dict:
+        # Fresh arrays on every call: a step that clears the table shows the last frame again, and
+        # Gymnasium asks that no two returns share an object (callers keep what they are given).
         f = self._frame
         return {
-            "depth": f.depth,
-            "rgb": f.rgb,
+            "depth": f.depth.copy(),
+            "rgb": f.rgb.copy(),
             "K": f.intrinsics.K,
             "T_world_camera": np.array(f.T_world_camera, dtype=np.float64),
         }
@@ -211,7 +193,7 @@ class ClutterClearEnv(gym.Env):
         names, world poses and visual mesh paths, keyed by scene index."""
         w = self._world
         return {
-            "segmentation": self._frame.segmentation,
+            "segmentation": self._frame.segmentation.copy(),
             "object_names": {i: w.object_spec(i).name for i in w.object_indices},
             "object_poses": w.object_poses(),
             "object_meshes": {i: str(w.object_spec(i).visual_mesh) for i in w.object_indices},
@@ -226,8 +208,8 @@ class ClutterClearEnv(gym.Env):
         return self._counts
 
     def _cap(self) -> int:
-        if self.max_attempts is not None:
-            return self.max_attempts
+        if self.config.protocol.max_attempts is not None:
+            return self.config.protocol.max_attempts
         return default_attempt_cap(self._counts.objects_initial)
 
     def _size_class(self, object_name: str | None) -> str | None:

@@ -1,8 +1,8 @@
 """Checkpoint comparison: paired bootstrap over (scene, seed) units, a verdict per metric, a regression gate.
 
 Two result folders are compared only when they were made under the same protocol (suite, object-set
-content hash, scenes and seeds, every protocol setting of RunConfig such as noise tier, camera,
-executor, backend, and the grasp_bench and pybullet versions); anything else raises
+content hash, scenes and seeds, every setting of the config tree (``grasp_bench.config``) such as
+noise tier, camera, executor, backend, and the grasp_bench and pybullet versions); anything else raises
 :class:`IncomparableResultsError` naming the field and both values.
 
 The unit of resampling is one episode, identified by (scene, seed): both runs saw the same table
@@ -22,13 +22,14 @@ seeds it takes to see a 10-point drop.
 from __future__ import annotations
 
 import json
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from grasp_bench.config import recorded_settings
 from grasp_bench.errors import ConfigError
-from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, RunConfig, read_rows
+from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, read_rows
 
 __all__ = [
     "METRICS", "BootstrapConfig", "Gate", "IncomparableResultsError", "ResultSet", "UnitCounts",
@@ -50,22 +51,21 @@ MIN_RELIABLE_UNITS = 25
 
 BETTER, WORSE, NO_DIFFERENCE, NOT_MEASURED = "better", "worse", "no detectable difference", "not measured"
 
-# What describes the candidate rather than the protocol, or is checked on the rows themselves.
-_CANDIDATE_FIELDS = {"policy", "policy_options", "checkpoint", "seeds", "scenes"}
-# Every other RunConfig field is a protocol setting that must agree (new fields are covered without
-# an edit here; a summary written before a field existed is read with the field's default).
-_CONFIG_LABELS = {"noise": "noise tier", "executor_mode": "executor mode", "object_set": "pile object_set",
-                  "grip_force_n": "grip force (N)"}
-_PROTOCOL_FIELDS = (
-    ("suite", ("config", "suite")),
+# Names of the settings readers look for first; every other setting of the config tree is compared
+# too, named by its dotted path (a new field is covered without an edit here, and a summary written
+# before a field existed reads as the field's default: config.recorded_settings).
+_SETTING_LABELS = {"scene.suite": "suite", "sensor.noise": "noise tier", "sensor.camera": "camera",
+                   "executor.mode": "executor mode", "physics.backend": "backend",
+                   "scene.object_set": "pile object_set", "scene.pile_size": "pile size",
+                   "executor.grip_force_n": "grip force (N)"}
+_OBJECT_SET_FIELDS = (
     ("object_set", ("object_set", "name")),
     ("object_set content hash", ("object_set", "content_hash")),
-    *((_CONFIG_LABELS.get(f.name, f.name.replace("_", " ")), ("config", f.name))
-      for f in fields(RunConfig) if f.name not in _CANDIDATE_FIELDS | {"suite"}),
+)
+_VERSION_FIELDS = (
     ("grasp_bench version", ("versions", "grasp_bench")),
     ("pybullet version", ("versions", "pybullet")),
 )
-_CONFIG_DEFAULTS = {f.name: f.default for f in fields(RunConfig) if f.default is not MISSING}
 # Recorded but allowed to differ: reported as a warning (a new commit is what a PR gate compares).
 _WARN_FIELDS = (
     ("git commit", ("versions", "git_commit")),
@@ -225,16 +225,30 @@ def _lookup(summary: dict, keys: tuple[str, ...]):
     for key in keys:
         if not isinstance(value, dict):
             return None
-        if key not in value and keys[0] == "config":
-            return _CONFIG_DEFAULTS.get(key)
         value = value.get(key)
     return value
 
 
+def _settings(result: ResultSet) -> dict[str, object]:
+    return recorded_settings(result.summary.get("config", {}))
+
+
+def _protocol_values(baseline: ResultSet, candidate: ResultSet):
+    """(label, baseline value, candidate value) of every protocol field, in report order."""
+    sa, sb = _settings(baseline), _settings(candidate)
+    yield "suite", sa["scene.suite"], sb["scene.suite"]
+    for label, keys in _OBJECT_SET_FIELDS:
+        yield label, _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
+    for key in [*sa, *(k for k in sb if k not in sa)]:
+        if key != "scene.suite":
+            yield _SETTING_LABELS.get(key, key), sa.get(key), sb.get(key)
+    for label, keys in _VERSION_FIELDS:
+        yield label, _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
+
+
 def check_comparable(baseline: ResultSet, candidate: ResultSet) -> list[str]:
     """Raise IncomparableResultsError on the first protocol field that differs; return warnings."""
-    for label, keys in _PROTOCOL_FIELDS:
-        a, b = _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
+    for label, a, b in _protocol_values(baseline, candidate):
         if a != b:
             hint = ("re-evaluate the baseline with this version (or the candidate with the baseline's)"
                     if "version" in label else "evaluate both under the same settings")
@@ -366,7 +380,7 @@ def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfi
         comparisons.append(Comparison(candidate, metrics, [_gate_result(g, metrics[g.metric], candidate) for g in gates], warn))
     scenes = sorted({s for s, _ in baseline.counts.units})
     seeds = sorted({s for _, s in baseline.counts.units})
-    config = baseline.summary.get("config", {})
+    settings = _settings(baseline)
     notes = []
     if len(baseline.counts.units) < MIN_RELIABLE_UNITS:
         notes.append(f"only {len(baseline.counts.units)} paired episodes: below {MIN_RELIABLE_UNITS} the percentile "
@@ -375,9 +389,10 @@ def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfi
     return {
         "format": "grasp-bench-compare/1",
         "protocol": {
-            "suite": config.get("suite"), "scenes": scenes, "seeds": seeds, "units": len(baseline.counts.units),
-            "noise": config.get("noise"), "camera": config.get("camera"),
-            "executor_mode": config.get("executor_mode"), "backend": config.get("backend"),
+            "suite": settings["scene.suite"], "scenes": scenes, "seeds": seeds, "units": len(baseline.counts.units),
+            "noise": settings["sensor.noise"], "camera": settings["sensor.camera"],
+            "executor_mode": settings["executor.mode"], "backend": settings["physics.backend"],
+            "settings": settings,
             "object_set": baseline.summary.get("object_set"),
             "versions": {k: baseline.summary.get("versions", {}).get(k) for k in ("grasp_bench", "pybullet")},
         },

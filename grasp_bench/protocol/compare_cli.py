@@ -13,6 +13,8 @@ import re
 import sys
 from pathlib import Path
 
+from grasp_bench.cli_args import add_config_arguments
+
 EXIT_OK, EXIT_WORSE, EXIT_CANNOT_COMPARE = 0, 1, 2
 
 
@@ -55,13 +57,9 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--policy-arg", action=_PolicyAction, dest="policies", metavar="KEY=VALUE",
                    help="option of the preceding --policy (repeatable)")
     p.add_argument("--out", help="folder for the runs of --policy entries (one subfolder each)")
-    p.add_argument("--suite", default="delicate")
     p.add_argument("--scenes", type=int, nargs="+", help="scene indices (default: all)")
     p.add_argument("--seeds", nargs="+", default=["0-4"], help="seeds of --policy runs, e.g. 0-4 (default)")
-    p.add_argument("--noise", default="fast")
-    p.add_argument("--camera", default="d435_848x480")
-    p.add_argument("--executor", default="arm")
-    p.add_argument("--backend", default="pybullet")
+    add_config_arguments(p)
     p.add_argument("--resume", action="store_true", help="finish interrupted --policy runs in --out")
     p.add_argument("--overwrite", action="store_true", help="replace --policy runs already in --out")
     p.add_argument("--fail-if-worse", action="append", default=[], metavar="METRIC[:MARGIN]",
@@ -83,12 +81,14 @@ def _folder_name(index: int, entry: dict) -> str:
 
 
 def _evaluate(args, seeds) -> list[Path]:
+    from grasp_bench.cli_args import config_from_args
     from grasp_bench.errors import ConfigError
     from grasp_bench.policies.registry import make_policy
     from grasp_bench.protocol.runner import RunConfig, run_suite
 
     if not args.out:
         raise ConfigError("--policy needs --out, the folder its evaluation is written to")
+    bench = config_from_args(args)
     folders = []
     for index, entry in enumerate(args.policies):
         checkpoint = Path(entry["checkpoint"]) if entry["checkpoint"] else None
@@ -96,10 +96,8 @@ def _evaluate(args, seeds) -> list[Path]:
             raise ConfigError(f"checkpoint {checkpoint} does not exist")
         policy = make_policy(entry["policy"], entry["options"], checkpoint=checkpoint)
         config = RunConfig(
-            policy=entry["policy"], suite=args.suite, seeds=seeds,
-            scenes=tuple(args.scenes) if args.scenes is not None else None, noise=args.noise, camera=args.camera,
-            executor_mode=args.executor, backend=args.backend, policy_options=entry["options"],
-            checkpoint=str(checkpoint) if checkpoint else None,
+            policy=entry["policy"], seeds=seeds, scenes=tuple(args.scenes) if args.scenes is not None else None,
+            policy_options=entry["options"], checkpoint=str(checkpoint) if checkpoint else None, bench=bench,
         )
         folder = Path(args.out) / _folder_name(index, entry)
         print(f"evaluating {entry['policy']}{' @ ' + str(checkpoint) if checkpoint else ''} -> {folder}",
@@ -111,7 +109,7 @@ def _evaluate(args, seeds) -> list[Path]:
 
 def cmd_compare(args) -> int:
     """Run ``grasp-bench compare``; prints the table and returns the exit code."""
-    from grasp_bench.cli import _seeds
+    from grasp_bench.cli_args import parse_seeds
     from grasp_bench.errors import GraspBenchError
     from grasp_bench.protocol.compare import BootstrapConfig, compare_results, parse_gate, render_markdown
 
@@ -119,7 +117,7 @@ def cmd_compare(args) -> int:
         gates = [parse_gate(g) for g in args.fail_if_worse]
         bootstrap = BootstrapConfig(resamples=args.resamples, seed=args.bootstrap_seed)
         try:
-            seeds = _seeds(args.seeds)
+            seeds = parse_seeds(args.seeds)
         except argparse.ArgumentTypeError as exc:
             raise GraspBenchError(str(exc)) from None
         paths = [Path(p) for p in args.results]

@@ -16,11 +16,12 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from grasp_bench.config import SHORTHANDS, BenchConfig, flatten, recorded_settings
 from grasp_bench.errors import ConfigError
 from grasp_bench.observation import Observation
 from grasp_bench.protocol.metrics import compute_metrics
@@ -34,22 +35,27 @@ SUMMARY_MD = "summary.md"
 
 @dataclass(frozen=True)
 class RunConfig:
-    """What to evaluate and under which settings (all recorded in summary.json)."""
+    """What to evaluate (policy, seeds, scenes) and under which settings (all recorded in summary.json)."""
 
     policy: str
-    suite: str = "delicate"
     seeds: tuple[int, ...] = (0,)
     scenes: tuple[int, ...] | None = None
     """Scene indices of the suite to run (None: all)."""
-    noise: str = "fast"
-    camera: str = "d435_848x480"
-    executor_mode: str = "arm"
-    backend: str = "pybullet"
     policy_options: dict = field(default_factory=dict)
     checkpoint: str | None = None
-    pile_size: int = 6
-    object_set: str = "delicate"
-    grip_force_n: float = 20.0
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    """Every setting of the episode: scene, sensor, executor, physics, protocol."""
+
+    @property
+    def suite(self) -> str:
+        return self.bench.scene.suite
+
+    def to_dict(self) -> dict:
+        """JSON-able, as summary.json records it."""
+        return {"policy": self.policy, "seeds": list(self.seeds),
+                "scenes": None if self.scenes is None else list(self.scenes),
+                "policy_options": dict(self.policy_options), "checkpoint": self.checkpoint,
+                "bench": self.bench.to_dict()}
 
 
 class _RowWriter:
@@ -114,11 +120,8 @@ def make_env(config: RunConfig, privileged: bool = False):
     """The registered Gym env that ``config`` describes (``privileged``: ground truth in ``info``)."""
     import gymnasium as gym
 
-    kwargs = dict(noise=config.noise, camera=config.camera, executor_mode=config.executor_mode,
-                  backend=config.backend, grip_force_n=config.grip_force_n, privileged=privileged)
-    if config.suite == "pile":
-        return gym.make("ClutterClear-Pile-v0", object_set=config.object_set, pile_size=config.pile_size, **kwargs)
-    return gym.make("ClutterClear-Delicate-v0", suite=config.suite, **kwargs)
+    env_id = "ClutterClear-Pile-v0" if config.suite == "pile" else "ClutterClear-Delicate-v0"
+    return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged)
 
 
 def _open_rows(rows_path: Path, resume: bool, overwrite: bool) -> tuple[_RowWriter, set[tuple[int, int]]]:
@@ -210,11 +213,12 @@ def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterat
 def write_summary(out_dir: Path, config: RunConfig) -> dict:
     """Recompute the metrics from episodes.jsonl and write summary.json and summary.md."""
     from grasp_bench.scene.object_set import load_object_set
+    from grasp_bench.scene.suites import get_suite
 
     rows = read_rows(Path(out_dir) / EPISODES_FILE)
     metrics = compute_metrics(rows)
-    object_set = "delicate" if config.suite != "pile" else config.object_set
-    loaded = load_object_set(object_set)
+    scene = config.bench.scene
+    loaded = load_object_set(scene.object_set if scene.suite == "pile" else get_suite(scene.suite).object_set)
     checkpoint_hash = None
     if config.checkpoint:
         try:
@@ -223,8 +227,7 @@ def write_summary(out_dir: Path, config: RunConfig) -> dict:
             checkpoint_hash = None
     summary = {
         "format": "grasp-bench-results/1",
-        "config": {**asdict(config), "seeds": list(config.seeds),
-                   "scenes": None if config.scenes is None else list(config.scenes)},
+        "config": config.to_dict(),
         "object_set": {"name": loaded.name, "content_hash": loaded.content_hash},
         "checkpoint_sha256": checkpoint_hash,
         "versions": versions(),
@@ -242,8 +245,15 @@ def render_markdown(columns: Sequence[tuple[str, dict]]) -> str:
     pairs = [(label, s["metrics"]) for label, s in columns]
     cfgs = [s["config"] for _, s in columns]
     seeds = sorted({x for c in cfgs for x in c["seeds"]})
-    header = (f"Suite `{cfgs[0]['suite']}`, seeds {seeds}, noise `{cfgs[0]['noise']}`, "
-              f"camera `{cfgs[0]['camera']}`, executor `{cfgs[0]['executor_mode']}`, backend `{cfgs[0]['backend']}`.\n")
+    first = recorded_settings(cfgs[0], fill_defaults=False)
+    shown = {key: first.get(SHORTHANDS[key], "?") for key in ("suite", "noise", "camera", "executor_mode", "backend")}
+    header = (f"Suite `{shown['suite']}`, seeds {seeds}, noise `{shown['noise']}`, camera `{shown['camera']}`, "
+              f"executor `{shown['executor_mode']}`, backend `{shown['backend']}`.\n")
+    if "bench" in cfgs[0]:
+        defaults = flatten(BenchConfig())
+        changed = [f"`{k}={v}`" for k, v in first.items() if defaults.get(k) != v and k not in SHORTHANDS.values()]
+        if changed:
+            header += f"Other settings off their defaults: {', '.join(changed)}.\n"
     made = sorted({
         (s.get("versions", {}).get("grasp_bench"), s.get("versions", {}).get("pybullet"),
          (s.get("object_set") or {}).get("content_hash", "")[:12])
@@ -274,7 +284,8 @@ def load_summary(path: Path) -> dict:
         first = next((r for r in rows if r.get("kind") == "episode"), None)
         if first is None:
             raise ConfigError(f"{rows_path} holds no finished episode yet")
-        summary = {"config": {"policy": first["policy"], "suite": first["suite"], "seeds": sorted({r["seed"] for r in rows if "seed" in r}),
-                              "noise": "?", "camera": "?", "executor_mode": "?", "backend": "?"}}
+        # No summary.json (a crashed run): the rows name the suite; other settings are unknown.
+        summary = {"config": {"policy": first["policy"], "suite": first["suite"],
+                              "seeds": sorted({r["seed"] for r in rows if "seed" in r})}}
     summary["metrics"] = compute_metrics(rows)
     return summary

@@ -31,17 +31,22 @@ def segmentation_preview(seg: np.ndarray) -> np.ndarray:
     return out
 
 
-def write_scene_files(suite: str, scene: int, seed: int, noise: str, camera: str, out: Path) -> list[Path]:
+def write_scene_files(suite: str | None, scene: int, seed: int, noise: str | None, camera: str | None,
+                      out: Path) -> list[Path]:
     """Build scene ``scene`` of ``suite`` under evaluation seed ``seed`` exactly as an evaluation
-    would (same env, same seeds) and write its files into ``out``; returns the paths written."""
+    would (same env, same seeds) and write its files into ``out``; returns the paths written.
+    None for ``suite``, ``noise`` or ``camera``: the config tree's default."""
     import gymnasium as gym
     from PIL import Image
 
+    from grasp_bench.config import resolve
     from grasp_bench.observation import Observation
 
+    settings = resolve(suite=suite, noise=noise, camera=camera)
+    noise, camera = settings.sensor.noise, settings.sensor.camera
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    env = gym.make("ClutterClear-Delicate-v0", suite=suite, noise=noise, camera=camera, privileged=True)
+    env = gym.make("ClutterClear-Delicate-v0", config=settings.to_dict(), privileged=True)
     try:
         obs, info = env.reset(seed=seed, options={"scene": scene})
     finally:

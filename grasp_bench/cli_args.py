@@ -1,0 +1,65 @@
+"""Command-line arguments shared by `evaluate` and `compare`: seeds, and the settings of the config tree.
+
+The settings flags are generated from ``grasp_bench.config.SHORTHANDS`` (their defaults are the
+tree's, never repeated here), and ``--set section.field=VALUE`` reaches every other field.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from grasp_bench.config import SHORTHANDS, BenchConfig, flatten, with_overrides
+from grasp_bench.errors import ConfigError
+
+# Older, shorter spellings kept so existing scripts and docs keep working.
+_FLAG_ALIASES = {"executor_mode": ("--executor",), "grip_force_n": ("--grip-force",)}
+
+
+def parse_seeds(text: list[str]) -> tuple[int, ...]:
+    """Seeds as "0 1 2", "0,1,2" or a range "0-4"; raises ArgumentTypeError on anything else."""
+    seeds: list[int] = []
+    for chunk in text:
+        for part in chunk.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            try:
+                if "-" in part[1:]:
+                    lo, hi = part.split("-", 1)
+                    seeds.extend(range(int(lo), int(hi) + 1))
+                else:
+                    seeds.append(int(part))
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"seeds are whole numbers >= 0 (e.g. 0 1 2 or 0-4), got {part!r}")
+    if not seeds or any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError("seeds are whole numbers >= 0 (e.g. 0 1 2 or 0-4)")
+    return tuple(dict.fromkeys(seeds))
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add one flag per shorthand setting (``--noise``, ``--grip-force-n``, ...) and ``--set``."""
+    defaults = flatten(BenchConfig())
+    for name, path in SHORTHANDS.items():
+        flags = ("--" + name.replace("_", "-"), *_FLAG_ALIASES.get(name, ()))
+        parser.add_argument(*flags, dest=f"config_{name}", default=None, metavar="VALUE",
+                            help=f"{path} (default: {defaults[path]})")
+    parser.add_argument("--set", dest="config_set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="any setting of the config tree, e.g. executor.lift_height_m=0.15 (repeatable)")
+
+
+def config_from_args(args: argparse.Namespace) -> BenchConfig:
+    """The BenchConfig that the flags of ``add_config_arguments`` describe (checked and typed)."""
+    assignments: dict[str, str] = {}
+    for pair in args.config_set:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set takes SECTION.FIELD=VALUE (e.g. executor.lift_height_m=0.15), got {pair!r}")
+        assignments[key.strip()] = value.strip()
+    for name, path in SHORTHANDS.items():
+        value = getattr(args, f"config_{name}")
+        if value is None:
+            continue
+        if path in assignments and assignments[path] != value:
+            raise ConfigError(f"--{name.replace('_', '-')} {value} and --set {path}={assignments[path]} disagree")
+        assignments[path] = value
+    return with_overrides(BenchConfig(), assignments)
