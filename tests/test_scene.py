@@ -12,7 +12,8 @@ from grasp_bench.errors import ObjectSetError, SceneError
 from grasp_bench.scene.clutter import random_pile_spec, settle_scene
 from grasp_bench.scene.spec import SceneSpec
 from grasp_bench.scene.suites import DELICATE, get_suite
-from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
+from grasp_bench.sim.backend import populate
+from grasp_bench.sim.pybullet_world import PyBulletWorld
 
 POSE_DIGEST = """
 import hashlib, sys

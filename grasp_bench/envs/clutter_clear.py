@@ -140,23 +140,18 @@ class ClutterClearEnv(gym.Env):
         from grasp_bench.robot.kinematics import FR3Kinematics
         from grasp_bench.scene.clutter import settle_scene
         from grasp_bench.scene.object_set import load_object_set
-        from grasp_bench.sim.pybullet_hand import PyBulletFloatingHand
-        from grasp_bench.sim.pybullet_robot import PyBulletRobot
-        from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
+        from grasp_bench.sim.backend import make_robot, make_world, populate
 
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
         spec = self._scene_spec_for(episode_seed, dict(options or {}))
         object_set = load_object_set(spec.object_set)
         settled = settle_scene(spec, physics=self.config.physics, object_set=object_set)
         self.close()
-        self._world = PyBulletWorld(self.config.physics)
+        self._world = make_world(self.config.physics)
         populate(self._world, settled, object_set)
-        if self.config.executor.mode == "arm":
-            self._robot = PyBulletRobot(self._world, self.robot_description)
-            if self._kinematics is None:
-                self._kinematics = FR3Kinematics(self.robot_description)
-        else:
-            self._robot = PyBulletFloatingHand(self._world, self.robot_description)
+        self._robot = make_robot(self._world, self.robot_description, self.config.executor.mode)
+        if self.config.executor.mode == "arm" and self._kinematics is None:
+            self._kinematics = FR3Kinematics(self.robot_description)
         self._executor = GraspExecutor(self._world, self._robot, self.config.executor, self._kinematics)
         self._scene_spec = spec
         self._object_set = object_set

@@ -23,6 +23,7 @@ from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import AttemptResult, Outcome
 from grasp_bench.robot.config import MODES, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics
+from grasp_bench.sim.backend import Arm, FloatingHand, Robot, World
 
 __all__ = ["MODES", "Candidate", "ExecutorConfig", "GraspExecutor", "GraspFilter", "fingertip_points", "grasps_to_tcp"]
 
@@ -137,7 +138,7 @@ class GraspFilter:
 class ArmMotion:
     """Moves the FR3 arm: teleport to the pre-grasp configuration, straight TCP lines by batched IK."""
 
-    def __init__(self, robot, kinematics: FR3Kinematics, T_base_world: np.ndarray):
+    def __init__(self, robot: Arm, kinematics: FR3Kinematics, T_base_world: np.ndarray):
         self.robot = robot
         self.kinematics = kinematics
         self.T_base_world = T_base_world
@@ -171,7 +172,7 @@ class ArmMotion:
 class HandMotion:
     """Moves the free-floating hand: its carrying constraint follows straight TCP lines."""
 
-    def __init__(self, hand):
+    def __init__(self, hand: FloatingHand):
         self.robot = hand
 
     def place_at_pregrasp(self, candidate: Candidate) -> None:
@@ -196,12 +197,13 @@ class HandMotion:
 class GraspExecutor:
     """Executes grasps with the simulated FR3 (``mode="arm"``) or a free Franka Hand (``"floating"``).
 
-    ``robot`` is a PyBulletRobot in arm mode and a PyBulletFloatingHand in floating mode.
+    ``world`` and ``robot`` are any backend's (``grasp_bench.sim.backend``): an ``Arm`` in arm mode, a
+    ``FloatingHand`` in floating mode.
     """
 
     WAYPOINTS = 8
 
-    def __init__(self, world, robot, config: ExecutorConfig | None = None,
+    def __init__(self, world: World, robot: Robot, config: ExecutorConfig | None = None,
                  kinematics: FR3Kinematics | None = None):
         self.world = world
         self.robot = robot
@@ -222,12 +224,12 @@ class GraspExecutor:
     # -- helpers -----------------------------------------------------------------------------------
     def _robot_in_contact(self, force_limit: float | None) -> bool:
         """True if the robot touches the table, or any object with more than ``force_limit`` N."""
-        if self.robot.contacts_with(self.world.table_id):
+        if self.robot.contacts_with_table():
             return True
         if force_limit is None:
             return False
         for index in self.world.object_indices:
-            if any(f > force_limit for _, f in self.robot.contacts_with(self.world.object_body(index))):
+            if any(f > force_limit for _, f in self.robot.contacts_with_object(index)):
                 return True
         return False
 
@@ -248,7 +250,7 @@ class GraspExecutor:
         left, right = self.robot.finger_link_ids
         held = set()
         for index in self.world.object_indices:
-            links = {link for link, _ in self.robot.contacts_with(self.world.object_body(index))}
+            links = {link for link, _ in self.robot.contacts_with_object(index)}
             if left in links and right in links:
                 held.add(index)
         return held
@@ -287,7 +289,7 @@ class GraspExecutor:
         # clutter and is not what the benchmark measures); touching anything there is a collision.
         self.motion.place_at_pregrasp(c)
         self.robot.reset_fingers(c.width_m)
-        self.world.client.performCollisionDetection()
+        self.world.update_contacts()
         if self._robot_in_contact(force_limit=0.0):
             return fail(Outcome.COLLISION, "the hand touches the scene at the pre-grasp")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import closing
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +12,7 @@ from grasp_bench.errors import SceneError
 from grasp_bench.scene.object_set import ObjectSet, load_object_set
 from grasp_bench.scene.spec import SceneSpec
 from grasp_bench.sim.config import PhysicsConfig
-from grasp_bench.sim.pybullet_world import PyBulletWorld
+from grasp_bench.sim.backend import World, make_world
 
 MAX_PLACEMENT_ROUNDS = 5
 """How often objects that came to rest off the workspace are dropped again before they are rejected."""
@@ -35,7 +36,7 @@ class SettledScene:
     simulated_time_s: float
 
 
-def _in_workspace(world: PyBulletWorld, index: int, spec: SceneSpec) -> bool:
+def _in_workspace(world: World, index: int, spec: SceneSpec) -> bool:
     # The body origin is the centre of mass; PyBullet's AABBs of mesh hulls are too loose to test on.
     x, y, z = world.object_pose(index)[:3, 3]
     cx, cy = spec.workspace.center_xy
@@ -52,7 +53,7 @@ def _release_pose(rng: np.random.Generator, spec: SceneSpec, z_m: float) -> np.n
     return T
 
 
-def _drop(world: PyBulletWorld, rng, spec: SceneSpec, object_set: ObjectSet, indices, base_z: float) -> float:
+def _drop(world: World, rng, spec: SceneSpec, object_set: ObjectSet, indices, base_z: float) -> float:
     """Release the given objects stacked above ``base_z`` and settle; returns the simulated time."""
     z = base_z
     for index in indices:
@@ -75,7 +76,7 @@ def settle_scene(spec: SceneSpec, physics: PhysicsConfig | None = None, object_s
     for name in spec.objects:
         object_set.get(name)  # raises ObjectSetError naming an unknown object before any simulation
     rng = np.random.default_rng(spec.seed)
-    with PyBulletWorld(physics) as world:
+    with closing(make_world(physics)) as world:
         pending = list(range(len(spec.objects)))
         sim_time = 0.0
         rejected: list[int] = []

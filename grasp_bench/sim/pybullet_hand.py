@@ -1,7 +1,7 @@
 """A free-floating Franka Hand (no arm), moved by a stiff constraint: the VGN/GIGA benchmark's gripper.
 
 The hand is the FR3 description's own hand subtree (``fr3_hand``, fingers, TCP), so pads, masses and
-contacts are the arm mode's. It offers the same driving/contact methods as PyBulletRobot.
+contacts are the arm mode's, and its fingers are the same ``PyBulletFrankaHand`` model as the arm's.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 import pybullet
 
 from grasp_bench.robot.description import RobotDescription
-from grasp_bench.sim.pybullet_robot import FINGER_FRICTION, FINGER_SPINNING_FRICTION
+from grasp_bench.sim.pybullet_franka_hand import PyBulletFrankaHand
 from grasp_bench.sim.pybullet_world import PyBulletWorld, matrix_to_pose, pose_to_matrix
 
 HAND_CONSTRAINT_FORCE_N = 300.0
@@ -52,8 +52,9 @@ def hand_urdf(description: RobotDescription) -> Path:
     return out
 
 
-class PyBulletFloatingHand:
-    """The Franka Hand alone, held by a fixed constraint whose target the executor moves."""
+class PyBulletFloatingHand(PyBulletFrankaHand):
+    """The Franka Hand alone, held by a fixed constraint whose target the executor moves (the
+    ``sim.backend.FloatingHand`` protocol)."""
 
     def __init__(self, world: PyBulletWorld, description: RobotDescription, T_world_home: np.ndarray | None = None):
         self.world = world
@@ -67,27 +68,13 @@ class PyBulletFloatingHand:
         position, quaternion = matrix_to_pose(T_world_home)
         self.body_id = c.loadURDF(str(hand_urdf(description)), position, quaternion,
                                   flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
-        joints, links = {}, {description.hand_link: -1}
-        for j in range(c.getNumJoints(self.body_id)):
-            info = c.getJointInfo(self.body_id, j)
-            joints[info[1].decode()] = j
-            links[info[12].decode()] = j
-        self.finger_joint_ids = [joints[n] for n in description.finger_joints]
-        self.finger_link_ids = [links[n] for n in description.finger_links]
-        self.tcp_link_id = links[description.tcp_link]
-        for link in self.finger_link_ids:
-            c.changeDynamics(self.body_id, link, lateralFriction=FINGER_FRICTION,
-                             spinningFriction=FINGER_SPINNING_FRICTION)
-        gear = c.createConstraint(self.body_id, self.finger_joint_ids[0], self.body_id, self.finger_joint_ids[1],
-                                  jointType=pybullet.JOINT_GEAR, jointAxis=[1, 0, 0],
-                                  parentFramePosition=[0, 0, 0], childFramePosition=[0, 0, 0])
-        c.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=50)
+        self._attach_hand(description.hand_link)
         position, quaternion = matrix_to_pose(T_world_home @ self._T_link_inertial())
         self.constraint = c.createConstraint(self.body_id, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0],
                                              [0, 0, 0], position, childFrameOrientation=quaternion)
         c.changeConstraint(self.constraint, maxForce=HAND_CONSTRAINT_FORCE_N)
         # The hand frame -> TCP offset, read from the loaded model rather than repeated here.
-        self.T_hand_tcp = np.linalg.inv(self._hand_pose()) @ self._link_pose(self.tcp_link_id)
+        self.T_hand_tcp = np.linalg.inv(self._hand_pose()) @ self.link_pose(self.tcp_link_id)
         self.reset_fingers(2 * description.finger_max_m)
 
     def _T_link_inertial(self) -> np.ndarray:
@@ -97,13 +84,6 @@ class PyBulletFloatingHand:
     def _hand_pose(self) -> np.ndarray:
         position, quaternion = self.world.client.getBasePositionAndOrientation(self.body_id)
         return pose_to_matrix(position, quaternion) @ np.linalg.inv(self._T_link_inertial())
-
-    def _link_pose(self, link_id: int) -> np.ndarray:
-        state = self.world.client.getLinkState(self.body_id, link_id, computeForwardKinematics=True)
-        return pose_to_matrix(state[4], state[5])
-
-    def tcp_pose(self) -> np.ndarray:
-        return self._link_pose(self.tcp_link_id)
 
     def _hand_target(self, T_world_tcp: np.ndarray) -> tuple[list, list]:
         # The constraint pins the base's inertial frame (PyBullet's base frame), not the link frame.
@@ -123,21 +103,3 @@ class PyBulletFloatingHand:
 
     def home(self) -> None:
         self.teleport_tcp(self.T_world_home @ self.T_hand_tcp)
-
-    def reset_fingers(self, width_m: float) -> None:
-        for jid in self.finger_joint_ids:
-            self.world.client.resetJointState(self.body_id, jid, 0.5 * float(width_m), 0.0)
-        self.command_fingers(width_m, force_n=20.0)
-
-    def command_fingers(self, width_m: float, force_n: float, max_speed_mps: float = 0.1) -> None:
-        for jid in self.finger_joint_ids:
-            self.world.client.setJointMotorControl2(
-                self.body_id, jid, pybullet.POSITION_CONTROL, targetPosition=0.5 * float(width_m),
-                force=float(force_n), maxVelocity=0.5 * max_speed_mps)
-
-    def finger_width(self) -> float:
-        states = self.world.client.getJointStates(self.body_id, self.finger_joint_ids)
-        return float(states[0][0] + states[1][0])
-
-    def contacts_with(self, body_id: int) -> list[tuple[int, float]]:
-        return [(cp[3], float(cp[9])) for cp in self.world.client.getContactPoints(bodyA=self.body_id, bodyB=body_id)]

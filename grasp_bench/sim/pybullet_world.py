@@ -1,4 +1,4 @@
-"""The PyBullet backend: one private physics client holding a table, objects and (optionally) the FR3.
+"""The PyBullet backend's ``World`` (``sim.backend``): one private physics client holding a table and objects.
 
 The world knows neither policies nor the protocol. It loads bodies, steps physics and answers
 questions about poses and contacts; the executor drives the robot through it.
@@ -15,6 +15,7 @@ import trimesh
 from pybullet_utils.bullet_client import BulletClient
 
 from grasp_bench.sensors.raycast import MeshInstance
+from grasp_bench.sim.backend import populate  # noqa: F401  (its old home; simgraspnet/scenes.py imports it here)
 from grasp_bench.sim.config import PhysicsConfig
 
 if TYPE_CHECKING:
@@ -208,6 +209,10 @@ class PyBulletWorld:
         return steps * dt
 
     # -- contacts ----------------------------------------------------------------------------------
+    def update_contacts(self) -> None:
+        """Recompute contacts without stepping (after a teleport, before asking about contacts)."""
+        self.client.performCollisionDetection()
+
     def objects_touching_table(self) -> set[int]:
         touching = set()
         for contact in self.client.getContactPoints(bodyA=self.table_id):
@@ -253,9 +258,3 @@ class PyBulletWorld:
                 )
             )
         return instances
-
-
-def populate(world: PyBulletWorld, settled, object_set) -> None:
-    """Load a SettledScene's objects into ``world`` at their rest poses (scene indices preserved)."""
-    for index, name, pose in zip(settled.indices, settled.object_names, settled.poses):
-        world.add_object(index, object_set.get(name), pose)
