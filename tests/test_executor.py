@@ -21,7 +21,7 @@ def kinematics():
     return FR3Kinematics(load_fr3())
 
 
-def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm"):
+def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm", grip_force_n=None):
     world = PyBulletWorld()
     for i, (name, (x, y)) in enumerate(zip(names, xy)):
         spec = delicate.get(name)
@@ -33,7 +33,8 @@ def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm"):
         robot = PyBulletRobot(world, kinematics.description)
     else:
         robot = PyBulletFloatingHand(world, kinematics.description)
-    return world, GraspExecutor(world, robot, ExecutorConfig(mode=mode), kinematics)
+    config = ExecutorConfig(mode=mode) if grip_force_n is None else ExecutorConfig(mode=mode, grip_force_n=grip_force_n)
+    return world, GraspExecutor(world, robot, config, kinematics)
 
 
 def grasp_on(world, delicate, index, width=None, depth=0.02):
@@ -111,3 +112,14 @@ def test_the_best_feasible_grasp_is_executed(delicate, kinematics):
         far[0, 0] = 5.0
         result = ex.execute(GraspSet(np.vstack([far, good.array])), IDENTITY)
         assert result.outcome is Outcome.SUCCESS and result.grasp_rank == 1
+
+
+@pytest.mark.parametrize("mode", ["arm", "floating"])
+def test_a_grip_too_weak_to_hold_the_object_slips(delicate, kinematics, mode):
+    # 0.05 N per finger holds a 23 g AA battery between the pads but cannot lift it (0.2 N lifts
+    # the lighter eraser and lip balm): the object is judged on what it did, not on the fingers.
+    world, weak = make_world(delicate, kinematics, ["aa_battery"], mode=mode, grip_force_n=0.05)
+    with world:
+        result = weak.execute(grasp_on(world, delicate, 0), IDENTITY)
+        assert result.outcome is Outcome.SLIPPED and result.object_name == "aa_battery"
+        assert result.removed == ()
