@@ -140,9 +140,12 @@ def test_training_reduces_loss_resumes_and_reloads(tiny_dataset, tmp_path):
     torch.testing.assert_close(ga, gb, rtol=0, atol=0)
 
 
-def test_table_shortcut_leaves_scene_collision_unchanged(monkeypatch):
+@pytest.mark.parametrize("graspnet", [True, False])
+def test_table_shortcut_leaves_scene_collision_unchanged(graspnet):
     """scene_collision skips the point test for grasps that hit the table at every depth; the masks must
-    equal the full test (table or points) on a box resting on the table beside a second box."""
+    equal the full test (table or points) on a box resting on the table beside a second box, for
+    GraspNet's masks and for the executor's hand and table model."""
+    from grasp_bench.pointcloud import FRANKA_HAND, GRASPNET_GRIPPER
     from grasp_bench.simgraspnet import scenes
     from grasp_bench.simgraspnet.labels import collision_points
 
@@ -152,7 +155,8 @@ def test_table_shortcut_leaves_scene_collision_unchanged(monkeypatch):
     T_other = np.eye(4)
     T_other[:3, 3] = (0.5, 0.06, 0.025)
     scene_pts = np.concatenate([collision_points(BOX, 0.004) + T[:3, 3], collision_points(BOX, 0.004) + T_other[:3, 3]])
-    fast = scenes.scene_collision(labels, T, scene_pts)
+    model = None if graspnet else scenes.ExecutionModel()
+    fast = scenes.scene_collision(labels, T, scene_pts, model=model)
 
     # Reference: every positive grasp through the point test, OR the table test.
     n, v, a, d = labels.scores.shape
@@ -160,13 +164,53 @@ def test_table_shortcut_leaves_scene_collision_unchanged(monkeypatch):
     pos = labels.scores.reshape(n, v * a, d) > 0
     p, va = np.nonzero(pos.any(axis=2))
     c = labels.points[p].astype(np.float64) + T[:3, 3]
-    w = labels.widths.reshape(n, v * a, d)[p, va].max(axis=1) + 2 * LabelConfig().clearance_m
-    ref = scenes._table_collision(c, R[va], w, 0.05) | gripper_collision(
-        torch.from_numpy(scene_pts), torch.from_numpy(c), torch.from_numpy(R[va]), torch.from_numpy(w)).numpy()
+    w = labels.widths.reshape(n, v * a, d)[p, va].max(axis=1)
+    if graspnet:
+        opening, geometry, approach, palm = w + 2 * LabelConfig().clearance_m, GRASPNET_GRIPPER, 0.05, None
+    else:
+        opening, geometry, approach, palm = w + model.open_margin_m, model.fingers, model.approach_dist_m, FRANKA_HAND
+    ref = scenes._table_collision(c, R[va], opening, approach, geometry, model) | gripper_collision(
+        torch.from_numpy(scene_pts), torch.from_numpy(c), torch.from_numpy(R[va]), torch.from_numpy(opening),
+        approach_dist_m=approach, geometry=geometry, palm=palm).numpy()
+    if not graspnet:
+        ref |= (np.abs(R[va][:, 2, 1]) > model.max_closing_slope)[:, None]
     expected = np.zeros((n, v * a, d), dtype=bool)
     expected[p, va] = ref
     assert 0 < expected.sum() < expected.size
     np.testing.assert_array_equal(fast, expected.reshape(labels.scores.shape))
+
+
+def test_execution_model_masks_tilted_closing_lines_and_grasps_far_from_the_centre_of_mass():
+    from grasp_bench.simgraspnet import scenes
+
+    def frame(approach, closing):
+        x, y = np.asarray(approach, float), np.asarray(closing, float)
+        return np.stack([x, y, np.cross(x, y)], axis=1)
+
+    level = frame([0.0, 0.0, -1.0], [0.0, 1.0, 0.0])
+    tilted = frame([0.0, -0.3122, -0.95], [0.0, 0.95, -0.3122])  # closing line 18 deg off the table
+    R = np.stack([level, tilted, level, level])
+    centres = np.array([[0.5, 0.0, 0.03], [0.5, 0.0, 0.03], [0.52, 0.0, 0.03], [0.5, 0.01, 0.03]])
+    far = np.array([[0.0, 0.0, -1.0]])  # no scene points near the grasps
+    coll = scenes.grasp_collision(centres, R, np.full(4, 0.02), far, com_world=np.array([0.5, 0.0, 0.03]))
+    # level and through the centre of mass / tilted 18 deg / 20 mm from it along x / 10 mm along the line
+    assert coll.any(axis=1).tolist() == [False, True, True, False]
+
+
+def test_execution_model_keeps_grasps_the_executor_lifts_clear_of_the_table():
+    """A top-down grasp closing across a lying 14 mm cylinder at its equator (7 mm up): 1 cm deep
+    fingertips end 3 mm below the table. GraspNet's rule masks every depth; the executor shifts the hand
+    up (4 mm at 1 cm, 14 mm at 2 cm), so the execution model keeps 1-2 cm and masks 3-4 cm (a shift
+    beyond its 2 cm limit)."""
+    from grasp_bench.simgraspnet import scenes
+
+    R = np.array([[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]]])  # x = approach down, y = closing
+    c = np.array([[0.5, 0.0, 0.007]])
+    opening = np.array([0.034])
+    graspnet = scenes._table_collision(c, R, opening, 0.05, model=None)
+    ours = scenes._table_collision(c, R, opening, 0.0548, scenes.LABEL_FINGERS, scenes.ExecutionModel())
+    assert graspnet[0].tolist() == [True, True, True, True]
+    assert ours[0].tolist() == [False, False, True, True]
 
 
 def test_parallel_and_resumed_datasets_equal_the_serial_one(tmp_path):
@@ -280,3 +324,49 @@ def test_economic_heads_are_never_taught_the_no_grasp_classes(tiny_dataset, tmp_
 
     (angle0, depth0), (angle1, depth1) = none_probability(before), none_probability(after)
     assert angle1 < angle0 and depth1 < depth0
+
+
+def test_view_matching_expresses_label_angles_in_the_template_frame():
+    """A label grasp (object view v, angle bin a) re-indexed by view_matching must be the same physical
+    grasp as the template grasp (view t, bin (a + shift) mod 12) the network is trained to output:
+    closing axes within one view step plus half an angle bin, for any object pose."""
+    from scipy.spatial.transform import Rotation
+
+    from grasp_bench.grasp import approach_to_rotation
+    from grasp_bench.simgraspnet.labels import grasp_rotations
+    from grasp_bench.policies.neural.ops import grasp_views
+    from grasp_bench.simgraspnet.train import view_matching
+
+    R_label = grasp_rotations()
+    views = grasp_views(300).astype(np.float64)
+    errors, unshifted = [], []
+    for R_co in Rotation.random(20, random_state=0).as_matrix():
+        perm, shift = view_matching(R_co)
+        for t in range(0, 300, 7):
+            for a in range(12):
+                truth = (R_co @ R_label[perm[t], a])[:, 1]
+                for k, out in (((a + shift[t]) % 12, errors), (a, unshifted)):
+                    net = approach_to_rotation(-views[t], k * np.pi / 12)[0][:, 1]
+                    out.append(np.degrees(np.arccos(min(1.0, abs(float(truth @ net))))))
+    assert max(errors) < 20.0  # view spacing (~7 deg apart at 300 views) + half a 15 deg bin, projected
+    assert np.median(errors) < 6.0
+    assert np.median(unshifted) > 30.0  # the old targets: about uniform over 0-90 deg
+
+
+def test_two_process_training_steps_resumes_and_refuses_another_process_count(tiny_dataset, tmp_path):
+    """Data-parallel training over 2 gloo processes: one log row per optimiser step, a resumable state
+    that records the process count, and a clear error when resumed with another count."""
+    from grasp_bench.policies.neural.checkpoint import load_model
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    ckpt = tmp_path / "gsnet2.tar"
+    cfg = TrainConfig(model="gsnet", steps=3, batch_size=2, num_points=1500, num_seeds=32, lr=1e-3)
+    first = train(tiny_dataset, ckpt, cfg, max_steps=2, processes=2)
+    assert first["processes"] == 2 and first["steps"] == 2
+    second = train(tiny_dataset, ckpt, cfg, resume=True, processes=2)
+    rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2, 3] and second["total_steps"] == 3
+    assert all(np.isfinite(r["loss"]) for r in rows)
+    assert load_model(ckpt).family == "gsnet"
+    with pytest.raises(ConfigError, match="--processes 2"):
+        train(tiny_dataset, ckpt, cfg, resume=True)

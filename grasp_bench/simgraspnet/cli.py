@@ -9,11 +9,13 @@ from pathlib import Path
 
 def _cmd_dataset_make(args) -> int:
     from grasp_bench.simgraspnet.labels import LabelConfig
-    from grasp_bench.simgraspnet.scenes import SceneDataConfig, make_dataset
+    from grasp_bench.simgraspnet.scenes import ExecutionModel, SceneDataConfig, make_dataset
 
     config = SceneDataConfig(
         num_scenes=args.scenes, num_views=args.views, first_seed=args.seed, object_set=args.object_set,
         objects_per_scene=args.objects, noise_tier=args.noise, labels=LabelConfig(num_points=args.label_points),
+        tripod_views=args.tripod_views, suite=args.suite or "",
+        execution=None if args.graspnet_masks else ExecutionModel(),
     )
     out = make_dataset(Path(args.out), config, progress=not args.quiet, jobs=args.jobs)
     print(f"wrote {config.num_scenes} scene(s) x {config.num_views} view(s) to {out}")
@@ -33,6 +35,12 @@ def add_dataset_parser(subparsers) -> argparse.ArgumentParser:
     m.add_argument("--objects", type=int, default=5, help="objects per pile")
     m.add_argument("--noise", default="fast", help="depth noise tier (ideal, fast)")
     m.add_argument("--label-points", type=int, default=512, help="label points per object")
+    m.add_argument("--tripod-views", type=float, default=0.0,
+                   help="share of the views drawn around the benchmark tripod (0-1; the rest on the quarter sphere)")
+    m.add_argument("--suite", default=None, help="use this suite's own layouts (diagnostic overfit data only: "
+                   "never train a shipped model on them)")
+    m.add_argument("--graspnet-masks", action="store_true",
+                   help="GraspNet's gripper and table rule in the scene masks (the old labels; for ablations)")
     m.add_argument("--jobs", type=int, default=1, help="worker processes (labels, then scenes); a rerun "
                                                        "into the same --out keeps the scenes already made")
     m.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -49,7 +57,7 @@ def _cmd_train(args) -> int:
         device=args.device if args.device != "auto" else ("cuda" if _cuda() else "cpu"),
     )
     summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps,
-                    max_minutes=args.max_minutes)
+                    max_minutes=args.max_minutes, processes=args.processes)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -78,6 +86,8 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--num-points", type=int, default=20000, help="points per view (a few thousand on CPU)")
     p.add_argument("--num-seeds", type=int, default=1024, help="seeds per view (fewer on CPU)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--processes", type=int, default=1,
+                   help="CPU processes training one model data-parallel (torch.distributed, gloo); e.g. 2 on 2 cores")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--resume", action="store_true", help="continue from --out and its .train_state.pt")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimiser steps")

@@ -203,7 +203,7 @@ def evaluate_grasps(mesh: trimesh.Trimesh, centers: np.ndarray, closing: np.ndar
 
 def gripper_collision(points: torch.Tensor, centers: torch.Tensor, rotations: torch.Tensor, widths: torch.Tensor,
                       depths=DEPTHS_M, approach_dist_m: float = 0.05, geometry=GRASPNET_GRIPPER,
-                      chunk: int = 4096) -> torch.Tensor:
+                      chunk: int = 4096, palm=None) -> torch.Tensor:
     """graspnetAPI ``ModelFreeCollisionDetector`` regions for N grasps x D depths against K points.
 
     points K x 3, centers N x 3, rotations N x 3 x 3 (columns approach, closing, height), widths N
@@ -214,7 +214,10 @@ def gripper_collision(points: torch.Tensor, centers: torch.Tensor, rotations: to
     Depths, finger length and the boxes behind are all whole centimetres (GraspNet's 1-4 cm depths,
     graspnetAPI's 6 cm fingers, 1 cm plate, 5 cm approach box), so each point's approach coordinate is
     binned once into 1 cm bins and every depth's test is a range of bins; results differ from the
-    explicit inequalities only for points exactly on a bin edge."""
+    explicit inequalities only for points exactly on a bin edge.
+
+    ``palm`` (a :class:`~grasp_bench.pointcloud.GripperGeometry` with a palm box, e.g. ``FRANKA_HAND``) adds
+    that hand's palm, ``palm.finger_length_m`` behind the fingertips, tested exactly (no bins)."""
     n = int(centers.shape[0])
     depths = tuple(float(d) for d in depths)
     out = torch.zeros((n, len(depths)), dtype=torch.bool)
@@ -249,6 +252,11 @@ def gripper_collision(points: torch.Tensor, centers: torch.Tensor, rotations: to
             finger = csum[:, 0, d - lo] - csum[:, 0, first]  # beside the opening, anywhere from plate to tip
             behind = csum[:, 1, d - n_finger - lo] - csum[:, 1, first]  # inside the span, behind the fingers
             out[s:e, j] = (finger > 0) | (behind > 0)
+        if palm is not None and palm.has_palm:
+            across = (y < palm.palm_half_width_m) & (local[..., 2].abs() < palm.palm_half_height_m)
+            for j, d in enumerate(depths):
+                front = d - palm.finger_length_m
+                out[s:e, j] |= (across & (x < front) & (x > front - palm.palm_depth_m)).any(dim=1)
     return out
 
 

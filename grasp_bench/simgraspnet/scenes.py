@@ -40,14 +40,14 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.pointcloud import GRASPNET_GRIPPER, WorkspaceBox, depth_to_points, transform_points
+from grasp_bench.pointcloud import FRANKA_HAND, GRASPNET_GRIPPER, GripperGeometry, WorkspaceBox, depth_to_points, transform_points
 from grasp_bench.simgraspnet.labels import (
     DEPTHS_M, NUM_ANGLES, LabelConfig, ObjectLabels, collision_points, grasp_rotations,
     gripper_collision, load_or_compute_labels,
 )
 
 __all__ = [
-    "SceneDataConfig", "camera_poses", "economic_labels", "graspness_labels", "make_dataset", "normalize_instance",
+    "ExecutionModel", "LABEL_FINGERS", "SceneDataConfig", "camera_poses", "economic_labels", "grasp_collision", "graspness_labels", "make_dataset", "normalize_instance",
     "normalize_scene", "scene_collision", "view_graspness",
 ]
 
@@ -56,6 +56,56 @@ log = logging.getLogger(__name__)
 GRASPNESS_MAX_MU = 0.8  # GSNet generate_graspness.py
 VIEW_GRASPNESS_MAX_MU = 0.6  # GSNet / ECO view graspness
 ECO_POINT_MAX_MU = 0.4  # ECO generate_economic.py point filter
+
+
+LABEL_FINGERS = GripperGeometry(finger_width_m=0.0152, finger_length_m=0.06, height_m=0.022)
+"""The Franka Hand's fingers (FRANKA_HAND's 15.2 mm thickness and 22 mm height) in graspnetAPI's box
+model, whose 6 cm finger length and approach box the binned collision test needs in whole centimetres."""
+
+
+@dataclass(frozen=True)
+class ExecutionModel:
+    """How the executor will carry out a label grasp, so the labels mask what would fail physically.
+
+    GraspNet's masks assume its own gripper: 1 cm fingers opened 5 mm beyond the contacts, no palm, and a
+    table far below most contacts, so any gripper corner below the table collides. Our executor
+    (``robot/executor.py``) instead opens the Franka Hand ``open_margin_m`` beyond the grasp width, with
+    15.2 mm pads and a 208 mm wide palm, and does not reject a grasp whose fingertips end below the
+    table: it shifts the hand back along the approach until the lowest pad corner clears the table by
+    ``clearance_m``, if the approach points down by at least ``min_rise`` and the shift is at most
+    ``max_shift_m``. The pads are 18.5 mm long, so after such a shift a small lying object still sits
+    between them. GraspNet's table rule masks nearly every grasp of a lying pen or die
+    (research/neural_collapse.md). The values mirror ``ExecutorConfig`` and ``GraspFilter``."""
+
+    clearance_m: float = 0.001
+    """Lowest pad corner above the table after the shift, metres (ExecutorConfig.table_clearance_m)."""
+    max_shift_m: float = 0.02
+    """Largest shift back along the approach, metres (ExecutorConfig.max_clearance_shift_m)."""
+    min_rise: float = 0.2
+    """Smallest downward component of the unit approach for a shift to be allowed (GraspFilter)."""
+    min_reach_m: float = 0.0
+    """After the shift the fingertips must still reach this far past the label point along the approach."""
+    pad_half_height_m: float = 0.00875
+    """Half the Franka pad's extent along the grasp height axis (franka_description pad box, 17.5 mm)."""
+    open_margin_m: float = 0.02
+    """The executor opens the jaws this much wider than the grasp width (ExecutorConfig.open_margin_m)."""
+    fingers: GripperGeometry = LABEL_FINGERS
+    """Finger boxes of the scene collision test."""
+    approach_dist_m: float = 0.0548
+    """Approach box behind the fingers, metres: graspnetAPI's 5 cm, made up so that finger, plate and box
+    end on a whole centimetre (0.06 + 0.0152 + 0.0548 = 0.13 m), as the binned test needs."""
+    palm: bool = True
+    """Also test the Franka Hand's palm box (FRANKA_HAND) against the scene."""
+    max_com_distance_m: float = 0.015
+    """Largest distance from the object's centre of mass to the closing line, metres. Force closure
+    ignores gravity; in the simulation two pads on a light round object resist little torque about the
+    closing line, so a lying pen grasped 55 mm from its middle pivots out during the lift (and held
+    27 mm from it drops during the hold) while the same grasp at its middle lifts it."""
+    max_closing_slope: float = 0.1
+    """Largest sine of the closing axis' angle to the table. The pads are flat: on a round object lying on
+    the table they touch its widest section whatever line the label's point contacts were on, and a
+    tilted closing line puts one pad near the table and the other above the widest section, which
+    squeezes the object out (the oracle's ``max_closing_slope``, same value and reason)."""
 
 
 @dataclass(frozen=True)
@@ -82,10 +132,20 @@ class SceneDataConfig:
     """Elevation range of the quarter sphere, degrees above horizontal (90 is excluded by the tripod's look-at)."""
     azimuth_deg: tuple[float, float] = (-90.0, 90.0)
     """Azimuth range about the world z axis, degrees (0: the far side of the table from the robot)."""
+    tripod_views: float = 0.0
+    """Share of each scene's views drawn around the benchmark's tripod (:data:`TRIPOD_JITTER`) instead of
+    the quarter sphere, so training sees the evaluation viewpoint's neighbourhood."""
+    suite: str = ""
+    """When set (``delicate``), scene i is that suite's scene ``i mod 5`` under evaluation seed ``i // 5``:
+    the benchmark's own layouts. A diagnostic (the overfit test of decode, frames and executor), never
+    training data for a shipped model."""
     collision_voxel_m: float = 0.004
     """Spacing of the scene's object surface points in the scene collision test, metres."""
     labels: LabelConfig = field(default_factory=LabelConfig)
     """Per-object dense label parameters."""
+    execution: ExecutionModel | None = field(default_factory=lambda: ExecutionModel())
+    """The hand and table model of the scene collision masks (:class:`ExecutionModel`: as our executor
+    runs a grasp); None is GraspNet's (its gripper, any corner below the table collides)."""
 
     def __post_init__(self) -> None:
         for name in ("num_scenes", "num_views", "objects_per_scene"):
@@ -97,42 +157,137 @@ class SceneDataConfig:
         return asdict(self)
 
 
-def camera_poses(config: SceneDataConfig):
-    """``num_views`` tripods on the quarter sphere: equal-area elevation steps, golden-ratio azimuths."""
+TRIPOD_JITTER = {"elevation_deg": (50.0, 70.0), "azimuth_deg": (-20.0, 20.0), "distance_m": (0.44, 0.58)}
+"""Uniform ranges of the views around the benchmark tripod (0.5 m, 60 deg elevation, azimuth 0)."""
+
+
+def camera_poses(config: SceneDataConfig, scene_seed: int = 0):
+    """``num_views`` tripods: the quarter sphere (equal-area elevation steps, golden-ratio azimuths), then
+    ``round(tripod_views * num_views)`` seeded draws around the benchmark tripod (:data:`TRIPOD_JITTER`)."""
     from grasp_bench.sensors.mount import TripodMount
 
+    n_tripod = int(round(config.tripod_views * config.num_views))
+    n_sphere = config.num_views - n_tripod
     phi = (math.sqrt(5.0) - 1.0) / 2.0
     s0, s1 = (math.sin(math.radians(e)) for e in config.elevation_deg)
     a0, a1 = config.azimuth_deg
     mounts = []
-    for i in range(config.num_views):
-        el = math.degrees(math.asin(s0 + (i + 0.5) / config.num_views * (s1 - s0)))
+    for i in range(n_sphere):
+        el = math.degrees(math.asin(s0 + (i + 0.5) / n_sphere * (s1 - s0)))
         az = a0 + (a1 - a0) * ((i * phi) % 1.0)
         mounts.append(TripodMount.looking_at((0.5, 0.0, 0.0), config.distance_m, el, az))
+    rng = np.random.default_rng([scene_seed, 0x7219])
+    for _ in range(n_tripod):
+        el, az, dist = (float(rng.uniform(*TRIPOD_JITTER[k])) for k in ("elevation_deg", "azimuth_deg", "distance_m"))
+        mounts.append(TripodMount.looking_at((0.5, 0.0, 0.0), dist, el, az))
     return mounts
+
+
+def scene_spec(config: SceneDataConfig, scene_index: int):
+    """The SceneSpec of dataset scene ``scene_index``: a seeded random pile, or a suite's layout."""
+    from grasp_bench.scene.clutter import random_pile_spec
+    from grasp_bench.scene.suites import get_suite
+
+    if config.suite:
+        suite = get_suite(config.suite)
+        n = len(suite.scenes)
+        return suite.scene_spec(scene_index % n, config.first_seed + scene_index // n)
+    seed = config.first_seed + scene_index
+    return random_pile_spec(config.object_set, config.objects_per_scene, seed, name=f"simgraspnet-{seed}")
 
 
 # ---------------------------------------------------------------------------------------------------
 # Per-scene labels
 # ---------------------------------------------------------------------------------------------------
+def _lowest_z(centers: np.ndarray, rotations: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """World z (m) of the lowest corner of the grasp-frame boxes ``[lo, hi]`` (N x 3 each) at ``centers``."""
+    rz = rotations[:, 2, :]  # world z row of R
+    return centers[:, 2] + np.minimum(rz * lo, rz * hi).sum(axis=1)
+
+
 def _table_collision(centers: np.ndarray, rotations: np.ndarray, widths: np.ndarray, approach_dist_m: float,
-                     geometry=GRASPNET_GRIPPER) -> np.ndarray:
-    """N x D: does the gripper's box (plate, approach box and fingers) reach below the table top z = 0?"""
+                     geometry=GRASPNET_GRIPPER, model: ExecutionModel | None = None) -> np.ndarray:
+    """N x D: does the grasp at each depth (widths: the opening, m) meet the table in a way the executor
+    cannot recover from?
+
+    With ``model=None`` this is GraspNet's test: any corner of the gripper's box (plate, approach box and
+    fingers) below z = 0. With an :class:`ExecutionModel`, a grasp is first shifted back along its
+    approach as the executor would shift it (the lowest pad corner to ``clearance_m``); it collides when
+    no allowed shift exists, when the shifted fingertips no longer reach the label point, or when the
+    shifted plate, approach box or Franka palm still reaches below the table."""
     L, fw, h = geometry.finger_length_m, geometry.finger_width_m, geometry.height_m
     out = np.zeros((len(centers), len(DEPTHS_M)), dtype=bool)
     hy = widths / 2 + fw
+    rise = -rotations[:, 2, 0]  # downward component of the approach (x column)
     for j, d in enumerate(DEPTHS_M):
         lo = np.stack([np.full_like(hy, d - L - fw - approach_dist_m), -hy, np.full_like(hy, -h / 2)], axis=1)
         hi = np.stack([np.full_like(hy, d), hy, np.full_like(hy, h / 2)], axis=1)
-        rz = rotations[:, 2, :]  # world z row of R
-        min_z = centers[:, 2] + np.minimum(rz * lo, rz * hi).sum(axis=1)
-        out[:, j] = min_z < 0.0
+        if model is None:
+            out[:, j] = _lowest_z(centers, rotations, lo, hi) < 0.0
+            continue
+        tip = np.stack([np.full_like(hy, d), hy, np.full_like(hy, model.pad_half_height_m)], axis=1)
+        deficit = np.maximum(0.0, model.clearance_m - _lowest_z(centers, rotations, tip * (1, -1, -1), tip))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift = np.where(deficit > 0, deficit / rise, 0.0)
+        ok = (deficit == 0) | ((rise > model.min_rise) & (shift <= model.max_shift_m) & (d - shift >= model.min_reach_m))
+        shifted = centers - np.where(ok, shift, 0.0)[:, None] * rotations[:, :, 0]
+        # The pads are settled above; behind them the plate and approach box, and the Franka palm.
+        behind_hi = hi.copy()
+        behind_hi[:, 0] = d - L
+        below = _lowest_z(shifted, rotations, lo, behind_hi) < 0.0
+        if model.palm:
+            p = FRANKA_HAND
+            front = d - p.finger_length_m
+            palm_lo = np.tile([front - p.palm_depth_m, -p.palm_half_width_m, -p.palm_half_height_m], (len(hy), 1))
+            palm_hi = np.tile([front, p.palm_half_width_m, p.palm_half_height_m], (len(hy), 1))
+            below |= _lowest_z(shifted, rotations, palm_lo, palm_hi) < 0.0
+        out[:, j] = ~ok | below
     return out
 
 
+def grasp_collision(centers_world: np.ndarray, rotations_world: np.ndarray, widths: np.ndarray,
+                    scene_points_world: np.ndarray, model: ExecutionModel | None = ExecutionModel(),
+                    approach_dist_m: float = 0.05, clearance_m: float = 0.005,
+                    com_world: np.ndarray | None = None) -> np.ndarray:
+    """N x D bool (D = the label depths): label grasps (world frame: centres m, rotations, contact widths
+    m) that hit the table (:func:`_table_collision`) or any point of the scene's surface, with the hand
+    opened and shaped as ``model`` says, or that ``model`` rules out as unstable (closing slope; the
+    closing line's distance from ``com_world``, the grasped object's centre of mass, 3 or N x 3 m).
+    ``model=None`` is GraspNet's test: its gripper opened ``clearance_m`` beyond each contact, an
+    ``approach_dist_m`` approach box, no palm, no table shift."""
+    if model is None:
+        geometry, opening, approach, palm = GRASPNET_GRIPPER, widths + 2 * clearance_m, approach_dist_m, None
+    else:
+        geometry, opening, approach = model.fingers, widths + model.open_margin_m, model.approach_dist_m
+        palm = FRANKA_HAND if model.palm else None
+    coll = _table_collision(centers_world, rotations_world, opening, approach, geometry, model)
+    if model is not None:
+        coll |= (np.abs(rotations_world[:, 2, 1]) > model.max_closing_slope)[:, None]
+        if com_world is not None:
+            lever = np.linalg.norm(np.cross(np.asarray(com_world) - centers_world, rotations_world[:, :, 1]), axis=1)
+            coll |= (lever > model.max_com_distance_m)[:, None]
+    if len(centers_world) == 0:
+        return coll
+    reach = 0.25  # beyond the hand's farthest extent from the grasp centre (palm corner ~0.2 m)
+    centre = centers_world.mean(axis=0)
+    radius = float(np.linalg.norm(centers_world - centre, axis=1).max()) + reach
+    near = scene_points_world[np.linalg.norm(scene_points_world - centre, axis=1) < radius]
+    # Grasps that hit the table at every depth are already settled; only the rest go through the far
+    # costlier point test.
+    todo = ~coll.all(axis=1)
+    coll[todo] |= gripper_collision(torch.from_numpy(near), torch.from_numpy(centers_world[todo]),
+                                    torch.from_numpy(rotations_world[todo]), torch.from_numpy(opening[todo]),
+                                    approach_dist_m=approach, geometry=geometry, palm=palm).numpy()
+    return coll
+
+
 def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_points_world: np.ndarray,
-                    approach_dist_m: float = 0.05, clearance_m: float = 0.005) -> np.ndarray:
-    """Np x 300 x 12 x 4 bool: which of the object's positive label grasps hit the scene or the table."""
+                    approach_dist_m: float = 0.05, clearance_m: float = 0.005,
+                    model: ExecutionModel | None = ExecutionModel(),
+                    center_of_mass: np.ndarray | None = None) -> np.ndarray:
+    """Np x 300 x 12 x 4 bool: which of the object's positive label grasps hit the scene or the table
+    (:func:`grasp_collision`; ``approach_dist_m`` and ``clearance_m`` apply to GraspNet's test only;
+    ``center_of_mass``: object frame, m)."""
     np_, v, a, d = labels.scores.shape
     R = grasp_rotations().reshape(-1, 3, 3)
     pos = labels.scores.reshape(np_, v * a, d) > 0
@@ -143,18 +298,9 @@ def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_poin
     Rw = T_world_object[:3, :3] @ R[cand_va]
     cw = transform_points(T_world_object, labels.points.astype(np.float64))[cand_p]
     # Width of the grasp at the first positive depth (the width does not depend on the depth).
-    w = labels.widths.reshape(np_, v * a, d)[cand_p, cand_va].max(axis=1) + 2 * clearance_m
-    coll = _table_collision(cw, Rw, w, approach_dist_m)
-    reach = 0.2  # beyond the gripper's farthest extent from its centre (~0.15 m)
-    centre = cw.mean(axis=0)
-    radius = float(np.linalg.norm(cw - centre, axis=1).max()) + reach
-    near = scene_points_world[np.linalg.norm(scene_points_world - centre, axis=1) < radius]
-    # Grasps that hit the table at every depth (about half: those approaching from below) are already
-    # settled; only the rest go through the far costlier point test.
-    todo = ~coll.all(axis=1)
-    coll[todo] |= gripper_collision(torch.from_numpy(near), torch.from_numpy(cw[todo]), torch.from_numpy(Rw[todo]),
-                                    torch.from_numpy(w[todo]), approach_dist_m=approach_dist_m).numpy()
-    out[cand_p, cand_va] = coll
+    w = labels.widths.reshape(np_, v * a, d)[cand_p, cand_va].max(axis=1)
+    com = None if center_of_mass is None else transform_points(T_world_object, np.asarray(center_of_mass, float)[None])[0]
+    out[cand_p, cand_va] = grasp_collision(cw, Rw, w, scene_points_world, model, approach_dist_m, clearance_m, com)
     return out.reshape(labels.scores.shape)
 
 
@@ -245,16 +391,16 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     collision masks and the per-scene labels) and ``views_s`` (a list, one entry per rendered view)."""
     from tqdm import tqdm
 
-    from grasp_bench.scene.clutter import random_pile_spec, settle_scene
+    from grasp_bench.scene.clutter import settle_scene
     from grasp_bench.scene.object_set import load_object_set
     from grasp_bench.sensors.camera import D435Camera
     from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
 
     clock = {} if timings is None else timings
     t0 = time.perf_counter()
-    seed = config.first_seed + scene_index
-    object_set = load_object_set(config.object_set)
-    spec = random_pile_spec(config.object_set, config.objects_per_scene, seed, name=f"simgraspnet-{seed}")
+    spec = scene_spec(config, scene_index)
+    seed = spec.seed
+    object_set = load_object_set(spec.object_set)
     settled = settle_scene(spec, object_set=object_set)
     folder = Path(out) / "scenes" / f"scene_{scene_index:04d}"
     (folder / "views").mkdir(parents=True, exist_ok=True)
@@ -279,7 +425,8 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
         "poses_world": np.stack(settled.poses).astype(np.float64),
     }
     for i, (lab, T) in enumerate(zip(labels, settled.poses)):
-        coll = scene_collision(lab, T, scene_pts, config.labels.approach_dist_m, config.labels.clearance_m)
+        coll = scene_collision(lab, T, scene_pts, config.labels.approach_dist_m, config.labels.clearance_m,
+                               config.execution, center_of_mass=meshes[i].center_mass)
         arrays[f"collision_{i}"] = np.packbits(coll.reshape(-1))
         arrays[f"point_graspness_{i}"] = point_graspness(lab.scores, coll)
         arrays[f"view_graspness_{i}"] = view_graspness(lab.scores, coll).astype(np.float16)
@@ -296,7 +443,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
         populate(world, settled, object_set)
         instances = world.mesh_instances()
     clock["views_s"] = []
-    for v, mount in enumerate(tqdm(camera_poses(config), desc=f"scene {scene_index} views", disable=not progress)):
+    for v, mount in enumerate(tqdm(camera_poses(config, seed), desc=f"scene {scene_index} views", disable=not progress)):
         t0 = time.perf_counter()
         camera = D435Camera.from_preset(config.camera_preset, mount=mount, noise_tier=config.noise_tier)
         frame = camera.capture(instances, np.random.default_rng([seed, v]))
@@ -348,7 +495,6 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
 
     from tqdm import tqdm
 
-    from grasp_bench.scene.clutter import random_pile_spec
     from grasp_bench.scene.object_set import load_object_set
 
     if not (isinstance(jobs, int) and jobs >= 1):
@@ -362,9 +508,7 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
             make_scene(out, i, config, label_dir, progress=progress)
     elif todo:
         object_set = load_object_set(config.object_set)
-        names = sorted({n for i in todo
-                        for n in random_pile_spec(config.object_set, config.objects_per_scene,
-                                                  config.first_seed + i).objects})
+        names = sorted({n for i in todo for n in scene_spec(config, i).objects})
         label_args = [(object_set.get(n).visual_mesh, label_dir, config.labels, n) for n in names]
         # spawn: workers must not inherit a parent's simulator or torch thread pools.
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:

@@ -12,6 +12,23 @@ GSNet, EconomicGrasp and FineGrasp, the per-point objectness and graspness head 
   seeds, so an object without any is never attempted. This is the stage where FineGrasp's instance-level
   graspness is meant to help small objects; it does not depend on which label the model trained on.
 
+The grasp heads (view, angle/depth/score, width) are scored on the network's own seeds and decoded grasps,
+against the labels of each seed (nearest label point within 5 mm, in the camera frame as training sees
+them: ``train._seed_labels``). These are the collapse diagnostics (research/neural_collapse.md): a head
+that outputs one constant grasp passes the seed scores above and fails these.
+
+* ``top50_views``: distinct approach views (of the 300 templates) among the 50 best-scored grasps of a
+  view, averaged over views;
+* ``widths_distinct`` / ``score_std``: distinct widths (1 mm bins) and the spread of the scores over all
+  decoded grasps of a view, averaged over views; ``score_spearman``: rank correlation, over all labelled
+  seeds, between the predicted score and the label score of the decoded grasp (``1.1 - mu`` where the
+  label cell is a collision-free grasp, else 0);
+* ``view_top1_good``: share of labelled seeds whose predicted (argmax) view has label view graspness >= 0.5
+  (1 = the point's best view), with ``view_top1_chance`` the same share for a view drawn uniformly;
+  ``view_top5_recall``: share whose label-best view is among the 5 highest predicted views;
+* ``grasp_valid``: share of labelled seeds whose decoded (view, angle, depth) cell is a label grasp;
+  ``width_mae_m``: mean absolute width error on those.
+
 ``object_fraction`` (the share of object points) is the accuracy of calling every point table. Run on views
 the model has not trained on (``dataset make`` with other seeds) to measure generalisation.
 """
@@ -27,6 +44,23 @@ import torch
 from grasp_bench.errors import ConfigError
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
 from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
+
+# A checkpoint whose grasp heads fall below these on held-out views has collapsed (research/
+# neural_collapse.md: the old heads gave 1-2 views, ~1e-4 score spread, 1-4 widths). Set from the
+# label-replay policy on the delicate suite's seed-0 frames: its 50 best grasps span 11-16 of the 300
+# approach views, so a head with fewer than half of the least of those has lost the view; widths and
+# scores of a working head vary with the object (label widths: dozens of 1 mm bins per frame).
+COLLAPSE_THRESHOLDS = {"top50_views": 6.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0}
+
+
+def collapse_failures(score) -> list[str]:
+    """The COLLAPSE_THRESHOLDS a CheckpointScore misses, as readable lines (empty: the heads work)."""
+    out = []
+    for name, floor in COLLAPSE_THRESHOLDS.items():
+        value = getattr(score, name)
+        if not (value > floor if name == "score_spearman" else value >= floor):
+            out.append(f"{name} = {value:.4g} (needs {'>' if name == 'score_spearman' else '>='} {floor:g})")
+    return out
 
 
 @dataclass(frozen=True)
@@ -45,6 +79,16 @@ class CheckpointScore:
     seed_precision: float
     object_coverage: float
     objects: int
+    top50_views: float = float("nan")
+    widths_distinct: float = float("nan")
+    score_std: float = float("nan")
+    score_spearman: float = float("nan")
+    view_top1_good: float = float("nan")
+    view_top1_chance: float = float("nan")
+    view_top5_recall: float = float("nan")
+    grasp_valid: float = float("nan")
+    width_mae_m: float = float("nan")
+    labelled_seeds: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -74,6 +118,7 @@ def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = 
     pred_g, label_g = [], []
     seed_both = seed_label = seed_pred = 0
     covered = graspable_objects = 0
+    heads = _HeadTally()
     model.eval()
     for index in picks:
         sample = dataset.sample(int(index), num_points, graspness, rng)
@@ -102,6 +147,7 @@ def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = 
         with_grasp = [o for o in np.unique(seg[seg > 0]) if instance[seg == o].max() > 0.5]
         graspable_objects += len(with_grasp)
         covered += sum(int(s_pred[seg == o].any()) for o in with_grasp)
+        heads.add(model, sample, voxels)
     p, lab = np.concatenate(pred_g), np.concatenate(label_g)
     pearson = float(np.corrcoef(p, lab)[0, 1]) if len(p) > 1 and p.std() > 0 and lab.std() > 0 else float("nan")
     return CheckpointScore(
@@ -109,7 +155,7 @@ def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = 
         objectness_accuracy=_ratio(correct, total), objectness_precision=_ratio(tp, tp + fp),
         objectness_recall=_ratio(tp, tp + fn), graspness_mae=float(np.abs(p - lab).mean()) if len(p) else float("nan"),
         graspness_pearson=pearson, seed_recall=_ratio(seed_both, seed_label), seed_precision=_ratio(seed_both, seed_pred),
-        object_coverage=_ratio(covered, graspable_objects), objects=graspable_objects,
+        object_coverage=_ratio(covered, graspable_objects), objects=graspable_objects, **heads.result(),
     )
 
 
@@ -118,3 +164,84 @@ def _instance_label(dataset, index: int, sample: dict) -> np.ndarray:
     _, path = dataset.items[index]
     with np.load(path) as v:
         return v["graspness_instance"][sample["rows"]].astype(np.float32)
+
+
+class _HeadTally:
+    """Accumulates the grasp-head diagnostics (module docstring) over views."""
+
+    def __init__(self) -> None:
+        self.views, self.widths, self.stds = [], [], []
+        self.pred_score, self.label_score, self.width_err = [], [], []
+        self.top1_good, self.top1_chance, self.top5 = [], [], []
+        self.valid: list[bool] = []
+
+    def add(self, model, sample: dict, voxels) -> None:
+        from grasp_bench.policies.neural.models import NUM_DEPTH
+        from grasp_bench.simgraspnet.labels import NUM_ANGLES
+        from grasp_bench.simgraspnet.train import _seed_labels
+
+        points = torch.from_numpy(sample["points"])
+        with torch_threads(1), torch.inference_mode():
+            pred = model(points, torch.ones(len(voxels.indices), 3), voxels)
+        if pred is None:
+            return
+        view_scores = pred.view_scores
+        rows = model.decode(pred)
+        views = model.template_views.double().numpy()
+        view_idx = np.argmax(pred.view_xyz.double().numpy() @ views.T, axis=1)
+        top = np.argsort(-rows[:, 0], kind="stable")[:50]
+        self.views.append(len(np.unique(view_idx[top])))
+        self.widths.append(len(np.unique(np.round(rows[:, 1] * 1000))))
+        self.stds.append(float(rows[:, 0].std()))
+
+        seed_xyz = pred.seed_xyz.double().numpy()
+        labels = _seed_labels(sample, seed_xyz, view_idx)
+        angle, depth = _decoded_cells(model, pred)
+        lab = labels["valid"] & (labels["view"].max(axis=1) > 0)
+        if not lab.any():
+            return
+        idx = np.flatnonzero(lab)
+        ok_cell = (angle[idx] < NUM_ANGLES) & (depth[idx] < NUM_DEPTH)
+        a, d = np.minimum(angle[idx], NUM_ANGLES - 1), np.minimum(depth[idx], NUM_DEPTH - 1)
+        mu = labels["mu"][idx, a, d]
+        good = ok_cell & (mu > 0) & ~labels["collision"][idx, a, d] & (labels["width"][idx, a, d] <= 0.1)
+        self.pred_score.append(rows[idx, 0])
+        self.label_score.append(np.where(good, 1.1 - mu, 0.0))
+        self.valid.extend(good.tolist())
+        self.width_err.append(np.abs(rows[idx, 1] - labels["width"][idx, a, d])[good])
+        lv = labels["view"][idx]
+        self.top1_good.append(lv[np.arange(len(idx)), view_idx[idx]] >= 0.5)
+        self.top1_chance.append((lv >= 0.5).mean(axis=1))
+        top5 = torch.topk(view_scores[torch.from_numpy(idx)], 5, dim=1).indices.numpy()
+        self.top5.append((top5 == lv.argmax(axis=1)[:, None]).any(axis=1))
+
+    def result(self) -> dict:
+        from scipy.stats import spearmanr
+
+        def mean(chunks) -> float:
+            return float(np.mean(np.concatenate(chunks))) if chunks and sum(len(c) for c in chunks) else float("nan")
+
+        ps = np.concatenate(self.pred_score) if self.pred_score else np.zeros(0)
+        ls = np.concatenate(self.label_score) if self.label_score else np.zeros(0)
+        rho = float(spearmanr(ps, ls).statistic) if len(ps) > 2 and ps.std() > 0 and ls.std() > 0 else float("nan")
+        return {
+            "top50_views": float(np.mean(self.views)) if self.views else float("nan"),
+            "widths_distinct": float(np.mean(self.widths)) if self.widths else float("nan"),
+            "score_std": float(np.mean(self.stds)) if self.stds else float("nan"),
+            "score_spearman": rho,
+            "view_top1_good": mean(self.top1_good), "view_top1_chance": mean(self.top1_chance),
+            "view_top5_recall": mean(self.top5),
+            "grasp_valid": float(np.mean(self.valid)) if self.valid else float("nan"),
+            "width_mae_m": mean(self.width_err), "labelled_seeds": len(self.valid),
+        }
+
+
+def _decoded_cells(model, pred) -> tuple[np.ndarray, np.ndarray]:
+    """Per seed, the (angle bin, depth bin) the family's decode picks (12 / 4 = the "none" class)."""
+    from grasp_bench.policies.neural.models import NUM_DEPTH
+
+    h = pred.head
+    if model.family == "gsnet":
+        cell = torch.argmax(h["score"].permute(2, 0, 1).reshape(h["score"].shape[2], -1), dim=1).numpy()
+        return cell // NUM_DEPTH, cell % NUM_DEPTH
+    return torch.argmax(h["angle"], dim=0).numpy(), torch.argmax(h["depth"], dim=0).numpy()

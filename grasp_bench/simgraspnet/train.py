@@ -41,7 +41,8 @@ from grasp_bench.pointcloud import transform_points
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
 from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 from grasp_bench.policies.neural.ops import furthest_point_sample, grasp_views, viewpoint_to_matrix
-from grasp_bench.simgraspnet.labels import NUM_ANGLES, ObjectLabels
+from grasp_bench.grasp import approach_to_rotation
+from grasp_bench.simgraspnet.labels import NUM_ANGLES, ObjectLabels, grasp_rotations
 
 __all__ = ["TrainConfig", "SimGraspNetDataset", "train", "training_loss"]
 
@@ -189,21 +190,40 @@ class SimGraspNetDataset:
 
 
 _VIEWS = grasp_views(300).astype(np.float64)
+_LABEL_FRAMES = grasp_rotations()[:, 0]  # 300 x 3 x 3: each object-frame label view at in-plane angle 0
+_TEMPLATE_FRAMES = approach_to_rotation(-_VIEWS, 0.0)  # 300 x 3 x 3: the network's template views, angle 0
+
+
+def view_matching(R_camera_object: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each camera template view t: the nearest object-frame label view ``perm[t]`` and the in-plane
+    angle offset ``shift[t]`` (in 15-degree bins) between the two views' angle-0 frames.
+
+    Both frames follow ``batch_viewpoint_params_to_matrix``, whose angle-0 closing axis is horizontal in
+    the frame the view is written in: the object's for labels, the camera's for the network. Label angle
+    bin ``a`` of object view ``perm[t]`` is therefore camera bin ``(a + shift[t]) mod 12`` of template
+    ``t``; reusing ``a`` unchanged (GSNet's and ECO's approximation) gives every seed an angle target that
+    depends on the object's pose, which no network can learn."""
+    perm = np.argmax((_VIEWS @ R_camera_object) @ _VIEWS.T, axis=1)
+    closing = (R_camera_object @ _LABEL_FRAMES[perm])[:, :, 1]  # 300 x 3, camera frame
+    theta = np.arctan2(np.einsum("ij,ij->i", closing, _TEMPLATE_FRAMES[:, :, 2]),
+                       np.einsum("ij,ij->i", closing, _TEMPLATE_FRAMES[:, :, 1]))
+    shift = np.round(theta / (np.pi / NUM_ANGLES)).astype(np.int64) % NUM_ANGLES  # the jaws are symmetric: mod pi
+    return perm, shift
 
 
 def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> dict:
-    """Labels of each seed (nearest label point) for its chosen view, in the camera frame."""
+    """Labels of each seed (nearest label point) for its chosen view, in the camera frame: label views
+    and in-plane angles re-expressed in the network's template frames (:func:`view_matching`)."""
     scene: _Scene = sample["scene"]
     T_cw = np.linalg.inv(sample["T_world_camera"])
     cam_pts, owner, local = [], [], []
-    perms = []
+    matches = []
     for i, (obj, T_wo) in enumerate(zip(scene.objects, scene.poses)):
         T_co = T_cw @ T_wo
         cam_pts.append(transform_points(T_co, obj["labels"].points.astype(np.float64)))
         owner.append(np.full(len(obj["labels"].points), i))
         local.append(np.arange(len(obj["labels"].points)))
-        # camera template view t -> the object-frame view nearest to R_co^T t
-        perms.append(np.argmax((_VIEWS @ T_co[:3, :3]) @ _VIEWS.T, axis=1))
+        matches.append(view_matching(T_co[:3, :3]))
     cam_pts, owner, local = np.concatenate(cam_pts), np.concatenate(owner), np.concatenate(local)
     dist, nn = cKDTree(cam_pts).query(seed_xyz, k=1)
     m = len(seed_xyz)
@@ -216,14 +236,20 @@ def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> di
         if len(sel) == 0:
             continue
         p = local[nn[sel]]
-        perm = perms[i]
+        perm, shift = matches[i]
         out["view"][sel] = obj["view_graspness"][p][:, perm]
-        v = perm[view_idx[sel]]
-        out["mu"][sel] = obj["labels"].scores[p, v]
-        out["width"][sel] = obj["labels"].widths[p, v]
-        out["collision"][sel] = obj["collision"][p, v]
+        t = view_idx[sel]
+        v = perm[t]
+        # camera bin k holds label bin (k - shift) mod 12
+        a = (np.arange(NUM_ANGLES)[None, :] - shift[t][:, None]) % NUM_ANGLES
+        rows = np.arange(len(sel))[:, None]
+        out["mu"][sel] = obj["labels"].scores[p, v][rows, a]
+        out["width"][sel] = obj["labels"].widths[p, v][rows, a]
+        out["collision"][sel] = obj["collision"][p, v][rows, a]
         for k in ("eco_angle", "eco_depth", "eco_score", "eco_width"):
             out[k][sel] = obj[k][p, v]
+        has = out["eco_angle"][sel] < NUM_ANGLES
+        out["eco_angle"][sel[has]] = (out["eco_angle"][sel[has]] + shift[t[has]]) % NUM_ANGLES
     return out
 
 
@@ -341,11 +367,50 @@ def log_path(ckpt: Path) -> Path:
 
 
 def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool = False, progress: bool = False,
-          max_steps: int | None = None, max_minutes: float | None = None) -> dict:
+          max_steps: int | None = None, max_minutes: float | None = None, processes: int = 1) -> dict:
     """Train and write ``out`` (official key layout, via ``save_checkpoint``) after every epoch, the optimiser
     state beside it (``out.train_state.pt``) and one JSON row per step to ``out.losses.jsonl``. ``resume``
     continues from both files. ``max_steps`` (optimiser steps) and ``max_minutes`` (wall clock of this call)
-    stop early and save; the schedule stays the one ``config.epochs`` sets. Returns a summary dict."""
+    stop early and save; the schedule stays the one ``config.epochs`` sets. Returns a summary dict.
+
+    ``processes`` > 1 trains one model data-parallel over that many CPU processes (torch.distributed,
+    gloo): each computes the losses of its share of every batch single-threaded (spconv on CPU is only
+    correct with one thread), the gradients are summed across processes, and every process takes the same
+    optimiser step, so the weights stay identical. The batch and the schedule do not change with it."""
+    if not (isinstance(processes, int) and processes >= 1):
+        raise ConfigError(f"processes must be an int >= 1, got {processes!r}")
+    if processes == 1:
+        return _train_rank(0, 1, None, data, out, config, resume, progress, max_steps, max_minutes)
+    import socket
+    import tempfile
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as sock:  # a free local port for the gloo rendezvous
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        summary_file = Path(tmp) / "summary.json"
+        mp.spawn(_train_worker, nprocs=processes, join=True,
+                 args=(processes, port, str(summary_file), data, out, config, resume, progress, max_steps, max_minutes))
+        return json.loads(summary_file.read_text())
+
+
+def _train_worker(rank: int, world: int, port: int, summary_file: str, *args) -> None:
+    import torch.distributed as dist
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    try:
+        summary = _train_rank(rank, world, dist, *args)
+        if rank == 0:
+            Path(summary_file).write_text(json.dumps(summary))
+    finally:
+        dist.destroy_process_group()
+
+
+def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, resume: bool, progress: bool,
+                max_steps: int | None, max_minutes: float | None) -> dict:
+    """The training loop of one process (``dist`` is torch.distributed when ``world`` > 1, else None)."""
     from tqdm import tqdm
 
     from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint
@@ -354,14 +419,17 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
     cfg = config.resolved()
     out = Path(out)
     dataset = SimGraspNetDataset(data)
-    torch.manual_seed(cfg.seed)
+    torch.manual_seed(cfg.seed)  # the same initial weights in every process
     start_epoch, step = 0, 0
     if resume:
         state_file = _state_path(out)
         if not (out.exists() and state_file.exists()):
             raise ConfigError(f"--resume needs {out} and {state_file}; train without --resume first")
         model = load_model(out, family=cfg.model)
-        state = torch.load(state_file, weights_only=False)
+        state = torch.load(state_file, weights_only=True)
+        if int(state.get("processes", 1)) != world:
+            raise ConfigError(f"{state_file} was written by a run on {state.get('processes', 1)} process(es); "
+                              f"resume it with --processes {state.get('processes', 1)}")
     else:
         model, state = build_model(cfg.model), None
     model.to(cfg.device).train()
@@ -371,41 +439,43 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
     horizon = total_steps / steps_per_epoch  # epochs (fractional) the schedule spans
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(cfg.schedule, s / steps_per_epoch, horizon))
+    # One process: one generator for the view order and the point sampling (as before multi-process
+    # training existed). Several: the order generator is shared (same seed), each process samples its own.
     rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    sample_rng = rng if world == 1 else np.random.default_rng([cfg.seed, rank + 1])
+    gen = torch.Generator().manual_seed(cfg.seed + rank)
     if state is not None:
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         start_epoch, step = int(state["epoch"]), int(state["step"])
         rng.bit_generator.state = state["numpy_rng"]
-        gen.set_state(state["torch_rng"])
+        gen.set_state(state["torch_rng"][rank] if world > 1 else state["torch_rng"])
+        if world > 1:
+            sample_rng.bit_generator.state = state["sample_rngs"][rank]
     log_file = log_path(out)
-    log_file.parent.mkdir(parents=True, exist_ok=True)
+    if rank == 0:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
     mode = "a" if resume else "w"
     t0, n_steps, last, stopped = time.perf_counter(), 0, {}, False
     threads = torch.get_num_threads()
-    with open(log_file, mode) as fh:
+    params = [p for p in model.parameters() if p.requires_grad]
+    with open(log_file, mode) if rank == 0 else contextlib.nullcontext() as fh:
         num_epochs = math.ceil(horizon)
         for epoch in range(start_epoch, num_epochs):
             if step >= total_steps:
                 break
             order = rng.permutation(len(dataset))
             n_batches = min(steps_per_epoch, total_steps - step)
-            bar = tqdm(range(n_batches), desc=f"epoch {epoch + 1}/{num_epochs}", disable=not progress)
+            bar = tqdm(range(n_batches), desc=f"epoch {epoch + 1}/{num_epochs}", disable=not progress or rank > 0)
             stopped = False
             for b in bar:
                 opt.zero_grad(set_to_none=True)
-                agg: dict = {}
                 batch = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
-                total_v = 0.0
-                for i in batch:
-                    sample = dataset.sample(int(i), cfg.num_points, cfg.graspness, rng)
-                    with _spconv_cpu_backward(), torch_threads(1) if cfg.device == "cpu" else contextlib.nullcontext():
-                        loss, parts = training_loss(model, sample, cfg, gen)
-                        (loss / len(batch)).backward()
-                    total_v += float(loss.detach()) / len(batch)
-                    for k, v in parts.items():
-                        agg[k] = agg.get(k, 0.0) + v / len(batch)
+                parts_sum = _batch_gradients(model, dataset, batch[rank::world], len(batch), cfg, sample_rng, gen)
+                if world > 1:
+                    _sum_across_processes(dist, params, parts_sum)
+                agg = dict(parts_sum)
+                total_v = agg.pop("loss")
                 if cfg.grad_clip:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
                 lr = opt.param_groups[0]["lr"]
@@ -414,25 +484,73 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
                 step += 1
                 n_steps += 1
                 last = {"epoch": epoch, "step": step, "lr": lr, "loss": total_v, **agg}
-                fh.write(json.dumps(last) + "\n")
-                fh.flush()
+                if rank == 0:
+                    fh.write(json.dumps(last) + "\n")
+                    fh.flush()
                 bar.set_postfix(loss=f"{total_v:.3f}")
-                if (max_steps is not None and n_steps >= max_steps) or (
-                        max_minutes is not None and time.perf_counter() - t0 >= 60.0 * max_minutes):
+                stop = (max_steps is not None and n_steps >= max_steps) or (
+                    max_minutes is not None and time.perf_counter() - t0 >= 60.0 * max_minutes)
+                if world > 1:  # every process must stop at the same step: rank 0's clock decides
+                    flag = torch.tensor([1.0 if stop else 0.0])
+                    dist.broadcast(flag, src=0)
+                    stop = bool(flag.item())
+                if stop:
                     stopped = True
                     break
             # An epoch cut short by max_steps is rerun from its start on --resume.
             finished = not stopped or b == n_batches - 1
             next_epoch = epoch + 1 if finished else epoch
-            save_checkpoint(model, out, epoch=next_epoch, family=cfg.model, step=step, graspness=cfg.graspness,
-                            num_points=cfg.num_points, batch_size=cfg.batch_size, data=str(dataset.root))
-            torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": next_epoch,
-                        "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": gen.get_state(),
-                        "config": asdict(cfg)}, _state_path(out))
+            torch_states = gen.get_state()
+            sample_states = None
+            if world > 1:
+                gathered: list = [None] * world
+                dist.all_gather_object(gathered, (gen.get_state(), sample_rng.bit_generator.state))
+                torch_states = [g[0] for g in gathered]
+                sample_states = [g[1] for g in gathered]
+            if rank == 0:
+                save_checkpoint(model, out, epoch=next_epoch, family=cfg.model, step=step, graspness=cfg.graspness,
+                                num_points=cfg.num_points, batch_size=cfg.batch_size, data=str(dataset.root))
+                torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": next_epoch,
+                            "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": torch_states,
+                            "sample_rngs": sample_states, "processes": world, "config": asdict(cfg)},
+                           _state_path(out))
             if stopped:
                 break
     torch.set_num_threads(threads)
     elapsed = time.perf_counter() - t0
     return {"steps": n_steps, "total_steps": step, "stopped_early": stopped, "seconds": elapsed,
-            "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
+            "processes": world, "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
             "last": last, "checkpoint": str(out), "log": str(log_file)}
+
+
+def _batch_gradients(model, dataset, items, batch_len: int, cfg: TrainConfig, rng, gen) -> dict:
+    """Backpropagate the losses of ``items`` (a share of a batch of ``batch_len`` views), each divided by
+    ``batch_len`` so that the shares of all processes sum to the batch mean; returns the summed parts."""
+    agg: dict = {"loss": 0.0}
+    for i in items:
+        sample = dataset.sample(int(i), cfg.num_points, cfg.graspness, rng)
+        with _spconv_cpu_backward(), torch_threads(1) if cfg.device == "cpu" else contextlib.nullcontext():
+            loss, parts = training_loss(model, sample, cfg, gen)
+            (loss / batch_len).backward()
+        agg["loss"] += float(loss.detach()) / batch_len
+        for k, v in parts.items():
+            agg[k] = agg.get(k, 0.0) + v / batch_len
+    return agg
+
+
+def _sum_across_processes(dist, params, parts: dict) -> None:
+    """Sum gradients and logged loss parts over all processes, in place."""
+    flat = torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1) for p in params])
+    dist.all_reduce(flat)
+    offset = 0
+    for p in params:
+        n = p.numel()
+        p.grad = flat[offset:offset + n].view_as(p).clone()
+        offset += n
+    # A process whose share of the batch was empty logged no parts: agree on the union of the names.
+    names: list = [None] * dist.get_world_size()
+    dist.all_gather_object(names, sorted(parts))
+    keys = sorted(set().union(*names))
+    vals = torch.tensor([parts.get(k, 0.0) for k in keys], dtype=torch.float64)
+    dist.all_reduce(vals)
+    parts.update({k: float(v) for k, v in zip(keys, vals)})

@@ -293,6 +293,8 @@ class SeedPrediction:
     """Head outputs: GSNet ``score``/``width`` (A x D x M); ECO/FineGrasp ``angle``/``depth``/``width``/``score``."""
     num_graspable: int
     """Points that passed the objectness and graspness masks (before sampling to M)."""
+    view_scores: torch.Tensor | None = None
+    """M x 300 raw view-head scores (the chosen view is their argmax); for diagnostics."""
 
 
 class _SeedNet(nn.Module):
@@ -334,7 +336,8 @@ class _SeedNet(nn.Module):
         vp_rot = viewpoint_to_matrix(-view_xyz, torch.zeros(len(view_xyz), device=view_xyz.device))
         seed_features = seed_features + res[0]
         head = self._grasp_features(seed_xyz, seed_features, vp_rot)
-        return SeedPrediction(seed_xyz=seed_xyz, view_xyz=view_xyz, head=head, num_graspable=num)
+        return SeedPrediction(seed_xyz=seed_xyz, view_xyz=view_xyz, head=head, num_graspable=num,
+                              view_scores=view_score[0].T)
 
     def decode(self, pred: SeedPrediction) -> np.ndarray:
         raise NotImplementedError

@@ -1,0 +1,222 @@
+"""Label replay: the dense SimGraspNet labels of the visible objects, placed by their true poses.
+
+This is the ceiling of any network trained on our labels. The networks learn, per seed on the
+visible cloud, the label grasps of the nearest label point after the scene's collision mask; this
+policy returns exactly those grasps, so a closed-loop failure here is a disagreement between the labels
+and the physics (gripper geometry, depth convention, table contact), never a learning problem.
+
+It reads ground truth from ``observation.privileged`` (as the oracle does): ``object_poses`` and
+``object_meshes`` (scene index -> 4 x 4 ``T_world_object`` / visual OBJ path). Per object:
+
+1. the dense labels of :mod:`grasp_bench.simgraspnet.labels` (cached on disk, keyed by mesh and config);
+2. only label points seen by the camera: within 5 mm of a point of the observed depth cloud, the radius
+   at which training matches seeds to label points (``train.LABEL_RADIUS_M``);
+3. candidates ``0 < mu <= max_mu`` that fit the Franka Hand's stroke, ranked as the training targets
+   rank them (``1.1 - mu``, ECO's score; ties broken by the point's graspness, where a network seeds);
+4. the scene mask of :func:`grasp_bench.simgraspnet.scenes.grasp_collision` (every object's surface
+   and the table, with the hand opened and shaped as the executor runs it), tested best first until ``top_k`` grasps survive;
+   each keeps the shallowest collision-free depth of its best score (ECO's ``generate_economic``).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from grasp_bench.errors import ConfigError, PolicyError
+from grasp_bench.grasp import GraspSet
+from grasp_bench.observation import Observation
+from grasp_bench.pointcloud import depth_to_points, transform_points
+
+__all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
+
+log = logging.getLogger(__name__)
+
+_CHUNK = 4096  # (point, view, angle) candidates per collision test
+
+
+def default_label_dir() -> Path:
+    """Where label files are cached when no ``label_dir`` is given: ``~/.cache/grasp-bench/labels``."""
+    return Path.home() / ".cache" / "grasp-bench" / "labels"
+
+
+@dataclass(frozen=True)
+class LabelReplayConfig:
+    """Settings of :class:`LabelReplayPolicy`."""
+
+    label_dir: str = ""
+    """Folder of the label cache (a dataset's ``labels/`` works); empty: ``~/.cache/grasp-bench/labels``.
+    A missing object's labels are computed there first (tens of seconds per object on one core)."""
+    num_points: int = 512
+    """Label points per object (``LabelConfig.num_points``; must match the cache to reuse it)."""
+    max_mu: float = 0.8
+    """Largest friction coefficient of a returned grasp (GSNet's graspness threshold)."""
+    max_width_m: float = 0.08
+    """Widest label grasp returned, metres (the Franka Hand's stroke)."""
+    visible_radius_m: float = 0.005
+    """A label point counts as seen when an observed cloud point lies this close, metres."""
+    collision_voxel_m: float = 0.004
+    """Spacing of the objects' surface sample in the collision test (SceneDataConfig's default), metres."""
+    top_k: int = 100
+    """Grasps returned at most."""
+    graspnet_masks: bool = False
+    """Mask with GraspNet's gripper and table rule (any gripper corner below the table collides) instead
+    of :class:`~grasp_bench.simgraspnet.scenes.ExecutionModel`; the diagnostic of what the old labels taught."""
+    def __post_init__(self) -> None:
+        checks = {
+            "num_points": isinstance(self.num_points, int) and self.num_points >= 1,
+            "max_mu": 0 < self.max_mu <= 1.2,
+            "max_width_m": 0 < self.max_width_m <= 0.1,
+            "visible_radius_m": self.visible_radius_m > 0,
+            "collision_voxel_m": 0.001 <= self.collision_voxel_m <= 0.02,
+            "top_k": isinstance(self.top_k, int) and self.top_k >= 1,
+        }
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ConfigError(f"LabelReplayConfig: invalid {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+
+
+class LabelReplayPolicy:
+    """Replays the dataset's own labels on the true scene (``requires_privileged = True``)."""
+
+    name = "labels"
+    requires_privileged = True
+    config_class = LabelReplayConfig
+
+    def __init__(self, config: LabelReplayConfig | None = None) -> None:
+        self.config = config if config is not None else LabelReplayConfig()
+        self._labels: dict[str, object] = {}
+        self._surface: dict[str, np.ndarray] = {}
+        self._meshes: dict[str, object] = {}
+
+    def reset(self, seed: int | None) -> None:
+        """Nothing random to reseed: the ranking is deterministic."""
+
+    # ------------------------------------------------------------------------------------------
+    def plan(self, observation: Observation) -> GraspSet:
+        from scipy.spatial import cKDTree
+
+        from grasp_bench.simgraspnet.labels import DEPTHS_M, grasp_rotations
+        from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision
+
+        cfg = self.config
+        poses, paths = self._ground_truth(observation.privileged)
+        if not poses:
+            return GraspSet.empty()
+        T_wc = np.asarray(observation.T_world_camera, dtype=np.float64)
+        cloud = depth_to_points(observation.depth, observation.intrinsics).reshape(-1, 3)
+        cloud = transform_points(T_wc, cloud[np.all(np.isfinite(cloud), axis=1)].astype(np.float64))
+        if len(cloud) == 0:
+            return GraspSet.empty()
+        seen = cKDTree(cloud)
+        scene_pts = np.concatenate([transform_points(poses[i], self._surface_points(paths[i])) for i in sorted(poses)])
+        model = None if cfg.graspnet_masks else ExecutionModel()
+        R_label = grasp_rotations().reshape(-1, 3, 3)
+        va = R_label.shape[0]
+        depths = np.asarray(DEPTHS_M)
+
+        # Every candidate (object, point, view x angle) with its best score, pooled over objects.
+        pooled = []
+        for i in sorted(poses):
+            lab, best_all, graspness_all = self._object_labels(paths[i])
+            T = poses[i]
+            pts_w = transform_points(T, lab.points.astype(np.float64))
+            d, _ = seen.query(pts_w, k=1, distance_upper_bound=cfg.visible_radius_m)
+            vis = np.flatnonzero(np.isfinite(d))
+            if len(vis) == 0:
+                continue
+            best = best_all[vis]
+            p, a = np.nonzero(best > 0)
+            if len(p) == 0:
+                continue
+            pooled.append((i, T, lab, vis, p, a, best[p, a], graspness_all[vis][p]))
+        if not pooled:
+            return GraspSet.empty()
+        keys = np.concatenate([np.stack([c[6], c[7]], axis=1) for c in pooled])
+        owner = np.concatenate([np.full(len(c[4]), k) for k, c in enumerate(pooled)])
+        local = np.concatenate([np.arange(len(c[4])) for c in pooled])
+        order = np.lexsort((-keys[:, 1], -keys[:, 0]))  # score, then graspness, both descending
+
+        rows = []
+        for start in range(0, len(order), _CHUNK):
+            sel = order[start:start + _CHUNK]
+            for k in np.unique(owner[sel]):
+                i, T, lab, vis, p, a, _, _ = pooled[k]
+                j = local[sel[owner[sel] == k]]
+                pt, view = vis[p[j]], a[j]
+                s = lab.scores[pt].reshape(len(j), va, -1)[np.arange(len(j)), view]  # n x D
+                w = lab.widths[pt].reshape(len(j), va, -1)[np.arange(len(j)), view]
+                width = w.max(axis=1)
+                Rw = T[:3, :3] @ R_label[view]
+                cw = transform_points(T, lab.points[pt].astype(np.float64))
+                com = transform_points(T, self._mesh(paths[i]).center_mass[None])[0]
+                coll = grasp_collision(cw, Rw, width, scene_pts, model, com_world=com)
+                good = (s > 0) & (s <= cfg.max_mu + 1e-6) & ~coll
+                score = np.where(good, 1.1 - s, 0.0)
+                d = score.argmax(axis=1)  # the shallowest depth of the best score
+                keep = score[np.arange(len(j)), d] > 0
+                for n in np.flatnonzero(keep):
+                    rows.append((float(score[n, d[n]]), float(width[n]), float(depths[d[n]]), Rw[n], cw[n], i))
+            if len(rows) >= cfg.top_k:
+                break
+        if not rows:
+            return GraspSet.empty()
+        rows.sort(key=lambda r: -r[0])  # stable: keeps the graspness order within a score
+        rows = rows[: cfg.top_k]
+        world = GraspSet.from_components(
+            scores=np.array([r[0] for r in rows]), widths=np.array([r[1] for r in rows]),
+            depths=np.array([r[2] for r in rows]), rotations=np.stack([r[3] for r in rows]),
+            translations=np.stack([r[4] for r in rows]), heights=0.02,
+            object_ids=np.array([r[5] for r in rows], dtype=np.float64),
+        )
+        return world.transformed(np.linalg.inv(T_wc))
+
+    # ------------------------------------------------------------------------------------------
+    def _ground_truth(self, privileged: dict) -> tuple[dict, dict]:
+        for key in ("object_poses", "object_meshes"):
+            if key not in privileged:
+                raise PolicyError(
+                    f"the labels policy needs observation.privileged[{key!r}] (object_poses: {{scene index: 4x4 "
+                    "T_world_object}, object_meshes: {scene index: OBJ path}); run it through an env that "
+                    "fills privileged state for policies with requires_privileged = True"
+                )
+        poses = {int(i): np.asarray(T, dtype=np.float64) for i, T in privileged["object_poses"].items()}
+        paths = {int(i): str(p) for i, p in privileged["object_meshes"].items()}
+        missing = sorted(set(poses) - set(paths))
+        if missing:
+            raise PolicyError(f"privileged['object_meshes'] lacks the objects {missing} that object_poses lists")
+        return poses, paths
+
+    def _object_labels(self, mesh_path: str):
+        """(labels, best pre-collision score per point and view x angle, point graspness), cached per mesh:
+        none of the three depends on the pose."""
+        if mesh_path not in self._labels:
+            from grasp_bench.simgraspnet.labels import LabelConfig, load_or_compute_labels
+
+            cfg = self.config
+            folder = Path(cfg.label_dir) if cfg.label_dir else default_label_dir()
+            lab, _ = load_or_compute_labels(Path(mesh_path), folder, LabelConfig(num_points=cfg.num_points),
+                                            name=Path(mesh_path).stem)
+            n = len(lab.points)
+            s = lab.scores.reshape(n, -1, lab.scores.shape[-1])
+            ok = (s > 0) & (s <= cfg.max_mu + 1e-6) & (lab.widths.reshape(s.shape) <= cfg.max_width_m)
+            best = np.where(ok, 1.1 - s, 0.0).max(axis=2).astype(np.float32)
+            self._labels[mesh_path] = (lab, best, ok.reshape(n, -1).mean(axis=1))  # graspness: share valid
+        return self._labels[mesh_path]
+
+    def _mesh(self, mesh_path: str):
+        if mesh_path not in self._meshes:
+            import trimesh
+
+            self._meshes[mesh_path] = trimesh.load(mesh_path, force="mesh", process=False)
+        return self._meshes[mesh_path]
+
+    def _surface_points(self, mesh_path: str) -> np.ndarray:
+        if mesh_path not in self._surface:
+            from grasp_bench.simgraspnet.labels import collision_points
+
+            self._surface[mesh_path] = collision_points(self._mesh(mesh_path), self.config.collision_voxel_m)
+        return self._surface[mesh_path]

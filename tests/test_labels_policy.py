@@ -1,0 +1,60 @@
+"""The label-replay policy (``labels``): the dataset's own labels, judged in the closed loop."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import grasp_bench  # noqa: F401  (registers the envs)
+from grasp_bench.errors import PolicyError
+from grasp_bench.observation import CameraIntrinsics, Observation
+from grasp_bench.policies.registry import make_policy
+
+AA_BATTERY_SEED = 4  # ClutterClear-Pile-v0 with one object: seed 4 drops an AA battery (a lying cylinder)
+
+
+@pytest.fixture(scope="module")
+def label_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("labels")
+
+
+def _attempt(label_dir, seed: int, execute: bool = True, **options):
+    env = gym.make("ClutterClear-Pile-v0", pile_size=1, noise="ideal", privileged=True)
+    try:
+        obs, info = env.reset(seed=seed)
+        policy = make_policy("labels", {"label_dir": str(label_dir), "num_points": 48, **options})
+        grasps = policy.plan(Observation.from_gym(obs, info["privileged"]))
+        if not execute:
+            return grasps, None
+        _, _, _, _, info = env.step(grasps)
+        return grasps, info["attempt"]
+    finally:
+        env.close()
+
+
+def test_label_grasp_lifts_a_lying_battery(label_dir):
+    """A cylinder 14.5 mm across lying on the table: its force-closure grasps all close near its equator,
+    7 mm up, where 1-4 cm deep fingertips reach into the table; the executor lifts them clear."""
+    grasps, attempt = _attempt(label_dir, AA_BATTERY_SEED)
+    assert len(grasps) > 0
+    assert np.all(grasps.scores > 0) and np.all(np.diff(grasps.scores) <= 0)
+    assert attempt["outcome"] == "success", attempt
+
+
+def test_graspnet_table_rule_masks_nearly_every_grasp_of_the_battery(label_dir):
+    """The diagnosis of the collapsed networks: GraspNet's table rule (any gripper corner below the table
+    collides) leaves a lying battery almost no label grasp; the executor's shift rule keeps many."""
+    every = {"top_k": 100000}
+    ours, _ = _attempt(label_dir, AA_BATTERY_SEED, execute=False, **every)
+    graspnet, _ = _attempt(label_dir, AA_BATTERY_SEED, execute=False, graspnet_masks=True, **every)
+    assert len(ours) >= 100
+    assert len(graspnet) <= 0.02 * len(ours)
+
+
+def test_labels_needs_privileged_state():
+    k = CameraIntrinsics(width=8, height=6, fx=10.0, fy=10.0, cx=4.0, cy=3.0)
+    obs = Observation(depth=np.zeros((6, 8), np.float32), rgb=np.zeros((6, 8, 3), np.uint8), intrinsics=k,
+                      T_world_camera=np.eye(4))
+    with pytest.raises(PolicyError, match="object_poses"):
+        make_policy("labels").plan(obs)
