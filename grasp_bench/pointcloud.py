@@ -34,6 +34,7 @@ __all__ = [
     "crop_workspace",
     "depth_to_points",
     "estimate_normals",
+    "load_gripper_geometry",
     "lowest_gripper_z",
     "table_collision_mask",
     "transform_points",
@@ -228,6 +229,8 @@ class GripperGeometry:
     """Finger extent along the height axis written into GraspSet rows (GraspNet: 0.02)."""
     pad_length_m: float = 0.02
     """Length of the contact pad behind the fingertip; policies centre it on the contacts."""
+    pad_height_m: float = 0.02
+    """Extent of the contact pad along the height axis (its corners are the hand's lowest points)."""
     palm_depth_m: float = 0.0
     """Palm extent along the approach axis behind the fingers; 0 = no palm box."""
     palm_half_width_m: float = 0.0
@@ -243,20 +246,28 @@ class GripperGeometry:
 GRASPNET_GRIPPER = GripperGeometry()
 """The gripper graspnetAPI's ModelFreeCollisionDetector assumes (no palm)."""
 
-# Franka Hand, from robots/fr3/fr3_franka_hand.urdf and the hand collision mesh: the finger pad box is
-# 0.0175 (height) x 0.0152 (thickness) x 0.0185 (length) m; the finger body box is 0.022 m high; the
-# finger joints sit 0.0584 m below the hand origin and the pads end 0.1129 m below it, while the hand body
-# (hand.stl bounds) spans +-0.104 m along the closing axis, +-0.032 m across it and ends 0.066 m below the
-# origin, leaving 0.047 m of finger in front of the palm. The palm is 0.092 m deep (-0.026 .. 0.066 m).
-FRANKA_HAND = GripperGeometry(
-    finger_width_m=0.0152,
-    finger_length_m=0.047,
-    height_m=0.022,
-    pad_length_m=0.0185,
-    palm_depth_m=0.092,
-    palm_half_width_m=0.104,
-    palm_half_height_m=0.032,
-)
+def load_gripper_geometry(path) -> GripperGeometry:
+    """A GripperGeometry from a JSON file of its fields (metres; keys ``about`` and ``sources`` are notes)."""
+    import json
+    from dataclasses import fields
+    from pathlib import Path
+
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    known = {f.name for f in fields(GripperGeometry)}
+    unknown = set(data) - known - {"about", "sources"}
+    if unknown:
+        raise ConfigError(f"{path}: unknown gripper fields {sorted(unknown)}; known: {sorted(known)}")
+    return GripperGeometry(**{k: float(v) for k, v in data.items() if k in known})
+
+
+def _franka_hand() -> GripperGeometry:
+    from grasp_bench.paths import robots_dir
+
+    return load_gripper_geometry(robots_dir() / "fr3" / "franka_hand.json")
+
+
+# The numbers and their sources live in robots/fr3/franka_hand.json, with the robot they describe.
+FRANKA_HAND = _franka_hand()
 """The FR3's Franka Hand (fingers, pads and palm)."""
 
 

@@ -192,3 +192,16 @@ def test_table_collision_of_fingertips():
     np.testing.assert_allclose(lowest_gripper_z(g, T, GRASPNET_GRIPPER), tips, atol=1e-9)
     assert table_collision_mask(g, T, GRASPNET_GRIPPER).tolist() == [False, True]
     assert table_collision_mask(g, T, GRASPNET_GRIPPER, tolerance_m=0.02).tolist() == [False, False]
+
+
+def test_the_franka_hand_data_matches_the_urdf_pad_boxes():
+    # robots/fr3/franka_hand.json is the one copy of the hand's numbers in code; the URDF the physics
+    # loads must have the same pad box (height x thickness x length, link frame x y z).
+    import xml.etree.ElementTree as ET
+
+    from grasp_bench.paths import robots_dir
+    from grasp_bench.pointcloud import FRANKA_HAND
+
+    root = ET.parse(robots_dir() / "fr3" / "fr3_franka_hand.urdf").getroot()
+    boxes = {tuple(float(v) for v in box.get("size").split()) for box in root.iter("box")}
+    assert (FRANKA_HAND.pad_height_m, FRANKA_HAND.finger_width_m, FRANKA_HAND.pad_length_m) in boxes

@@ -226,7 +226,8 @@ def write_summary(out_dir: Path, config: RunConfig) -> dict:
         except OSError:
             checkpoint_hash = None
     summary = {
-        "format": "grasp-bench-results/1",
+        # /2: the settings are the nested tree under config.bench (/1 had flat keys; both still read).
+        "format": "grasp-bench-results/2",
         "config": config.to_dict(),
         "object_set": {"name": loaded.name, "content_hash": loaded.content_hash},
         "checkpoint_sha256": checkpoint_hash,

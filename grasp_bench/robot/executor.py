@@ -21,6 +21,7 @@ import numpy as np
 
 from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import AttemptResult, Outcome
+from grasp_bench.pointcloud import FRANKA_HAND, GripperGeometry
 from grasp_bench.robot.config import MODES, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics
 from grasp_bench.sim.backend import Arm, FloatingHand, Robot, World
@@ -59,15 +60,17 @@ def grasps_to_tcp(grasps_world: GraspSet, fingertip_below_tcp_m: float) -> np.nd
 
 
 def fingertip_points(T_world_tcp: np.ndarray, width_m: np.ndarray, fingertip_below_tcp_m: float,
-                     pad_half_x_m: float = 0.00875) -> np.ndarray:
+                     hand: GripperGeometry = FRANKA_HAND) -> np.ndarray:
     """The 8 pad-tip corners (N x 8 x 3, world) of an open hand: the lowest points a grasp reaches.
 
-    Pad tips lie ``fingertip_below_tcp_m`` along the approach (TCP z), at +-width/2 along TCP y, and
-    span +-8.75 mm along TCP x (franka_description pad box, 17.5 mm)."""
+    Pad tips lie ``fingertip_below_tcp_m`` along the approach (TCP z), at +-width/2 along TCP y (inner
+    face) and ``hand.finger_width_m`` further out (outer face), and span +-``hand.pad_height_m`` / 2
+    along TCP x (the grasp frame's height axis; robots/fr3/franka_hand.json)."""
     n = T_world_tcp.shape[0]
+    pad_half_x_m = 0.5 * hand.pad_height_m
     corners = []
     for sy in (-1.0, 1.0):
-        for dy in (0.0, 0.0152):  # inner face and outer face of the 15.2 mm pad
+        for dy in (0.0, hand.finger_width_m):  # inner face and outer face of the pad
             for sx in (-1.0, 1.0):
                 corners.append((sx * pad_half_x_m, sy, dy, fingertip_below_tcp_m))
     pts = np.zeros((n, len(corners), 3))
