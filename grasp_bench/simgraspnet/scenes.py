@@ -40,6 +40,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from grasp_bench.errors import ConfigError
+from grasp_bench.robot.config import ExecutorConfig
 from grasp_bench.pointcloud import FRANKA_HAND, GRASPNET_GRIPPER, GripperGeometry, WorkspaceBox, depth_to_points, transform_points
 from grasp_bench.simgraspnet.labels import (
     DEPTHS_M, NUM_ANGLES, LabelConfig, ObjectLabels, collision_points, grasp_rotations,
@@ -58,9 +59,11 @@ VIEW_GRASPNESS_MAX_MU = 0.6  # GSNet / ECO view graspness
 ECO_POINT_MAX_MU = 0.4  # ECO generate_economic.py point filter
 
 
-LABEL_FINGERS = GripperGeometry(finger_width_m=0.0152, finger_length_m=0.06, height_m=0.022)
-"""The Franka Hand's fingers (FRANKA_HAND's 15.2 mm thickness and 22 mm height) in graspnetAPI's box
-model, whose 6 cm finger length and approach box the binned collision test needs in whole centimetres."""
+LABEL_FINGERS = GripperGeometry(finger_width_m=FRANKA_HAND.finger_width_m, finger_length_m=0.06,
+                                height_m=FRANKA_HAND.height_m)
+"""The Franka Hand's fingers (FRANKA_HAND's thickness and height) in graspnetAPI's box model, whose 6 cm
+finger length and approach box the binned collision test needs in whole centimetres."""
+_EXECUTOR = ExecutorConfig()
 
 
 @dataclass(frozen=True)
@@ -77,21 +80,21 @@ class ExecutionModel:
     between them. GraspNet's table rule masks nearly every grasp of a lying pen or die
     (research/neural_collapse.md). The values mirror ``ExecutorConfig`` and ``GraspFilter``."""
 
-    clearance_m: float = 0.001
+    clearance_m: float = _EXECUTOR.table_clearance_m
     """Lowest pad corner above the table after the shift, metres (ExecutorConfig.table_clearance_m)."""
-    max_shift_m: float = 0.02
+    max_shift_m: float = _EXECUTOR.max_clearance_shift_m
     """Largest shift back along the approach, metres (ExecutorConfig.max_clearance_shift_m)."""
     min_rise: float = 0.2
     """Smallest downward component of the unit approach for a shift to be allowed (GraspFilter)."""
     min_reach_m: float = 0.0
     """After the shift the fingertips must still reach this far past the label point along the approach."""
-    pad_half_height_m: float = 0.00875
-    """Half the Franka pad's extent along the grasp height axis (franka_description pad box, 17.5 mm)."""
-    open_margin_m: float = 0.02
+    pad_half_height_m: float = FRANKA_HAND.pad_height_m / 2
+    """Half the Franka pad's extent along the grasp height axis (FRANKA_HAND.pad_height_m)."""
+    open_margin_m: float = _EXECUTOR.open_margin_m
     """The executor opens the jaws this much wider than the grasp width (ExecutorConfig.open_margin_m)."""
     fingers: GripperGeometry = LABEL_FINGERS
     """Finger boxes of the scene collision test."""
-    approach_dist_m: float = 0.0548
+    approach_dist_m: float = round(0.13 - LABEL_FINGERS.finger_length_m - LABEL_FINGERS.finger_width_m, 9)
     """Approach box behind the fingers, metres: graspnetAPI's 5 cm, made up so that finger, plate and box
     end on a whole centimetre (0.06 + 0.0152 + 0.0548 = 0.13 m), as the binned test needs."""
     palm: bool = True
@@ -394,7 +397,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     from grasp_bench.scene.clutter import settle_scene
     from grasp_bench.scene.object_set import load_object_set
     from grasp_bench.sensors.camera import D435Camera
-    from grasp_bench.sim.pybullet_world import PyBulletWorld, populate
+    from grasp_bench.sim.backend import make_world, populate
 
     clock = {} if timings is None else timings
     t0 = time.perf_counter()
@@ -439,7 +442,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     label_world = np.concatenate(label_world)
     label_g = np.concatenate([arrays[f"point_graspness_{i}"] for i in range(len(labels))])
     box = WorkspaceBox(z_min_m=-0.01, z_max_m=0.2)  # keep the table around the pile: objectness negatives
-    with PyBulletWorld() as world:
+    with make_world() as world:
         populate(world, settled, object_set)
         instances = world.mesh_instances()
     clock["views_s"] = []
