@@ -15,7 +15,8 @@ It reads ground truth from ``observation.privileged`` (as the oracle does): ``ob
    rank them (``1.1 - mu``, ECO's score; ties broken by the point's graspness, where a network seeds);
 4. the scene mask of :func:`grasp_bench.simgraspnet.scenes.grasp_collision` (every object's surface
    and the table, with the hand opened and shaped as the executor runs it), tested best first until ``top_k`` grasps survive;
-   each keeps the shallowest collision-free depth of its best score (ECO's ``generate_economic``).
+   each keeps the shallowest collision-free depth of its best score (ECO's ``generate_economic``);
+5. each grasp centred on the observed object points between its jaws (:mod:`~grasp_bench.policies.centring`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ import numpy as np
 from grasp_bench.errors import ConfigError, PolicyError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
-from grasp_bench.pointcloud import depth_to_points, transform_points
+from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
+from grasp_bench.policies.centring import centre_on_cloud
 
 __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
 
@@ -62,6 +64,9 @@ class LabelReplayConfig:
     """Spacing of the objects' surface sample in the collision test (SceneDataConfig's default), metres."""
     top_k: int = 100
     """Grasps returned at most."""
+    centre: bool = True
+    """Move each grasp along its closing axis to the middle of the observed object points between its
+    jaws (:func:`~grasp_bench.policies.centring.centre_on_cloud`), as the neural policies do."""
     graspnet_masks: bool = False
     """Mask with GraspNet's gripper and table rule (any gripper corner below the table collides) instead
     of :class:`~grasp_bench.simgraspnet.scenes.ExecutionModel`; the diagnostic of what the old labels taught."""
@@ -172,6 +177,8 @@ class LabelReplayPolicy:
             translations=np.stack([r[4] for r in rows]), heights=0.02,
             object_ids=np.array([r[5] for r in rows], dtype=np.float64),
         )
+        if cfg.centre:
+            world = centre_on_cloud(world, workspace_points(observation))
         return world.transformed(np.linalg.inv(T_wc))
 
     # ------------------------------------------------------------------------------------------

@@ -9,7 +9,9 @@ Per call, as the papers' test scripts run (research/grasp_models.md §1, §13):
    for EconomicGrasp and FineGrasp; without replacement, or all points plus repeats when fewer;
 3. voxelisation at 5 mm (``backbone.voxelize``), constant features of 1 (or FineGrasp's [xyz, normal]);
 4. forward, decode to GraspNet-1B rows (camera frame), optional ModelFreeCollisionDetector filtering
-   (off by default, as in the shipped test commands), sort by score.
+   (off by default, as in the shipped test commands), sort by score;
+5. ``centre``: each kept grasp moved to the middle of the object points between its jaws
+   (:mod:`grasp_bench.policies.centring` says why).
 
 Deterministic for a seed: the sample is the only random choice, spconv runs single-threaded, and the
 remaining torch work runs on ``num_threads`` threads (default 1: on two shared cores the per-op thread
@@ -36,6 +38,7 @@ from grasp_bench.pointcloud import (
     transform_points,
     workspace_points,
 )
+from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
 from grasp_bench.policies.neural.checkpoint import OFFICIAL_SOURCES, load_model
 
@@ -70,6 +73,10 @@ class NeuralConfig:
     """Approach-shift box length of the collision test, metres."""
     max_grasps: int = 0
     """Return at most this many grasps, best first (0 = all 1024 seeds)."""
+    centre: bool = True
+    """Move each grasp along its closing axis to the middle of the object points between its jaws
+    (:func:`~grasp_bench.policies.centring.centre_on_cloud`; ours, not the papers'): GraspNet grasps are
+    centred on a surface point, and a Franka Hand closing from there pushes light round objects away."""
     num_threads: int = 1
     """torch threads for the dense heads (the sparse backbone always runs on 1)."""
     seed: int | None = None
@@ -192,7 +199,12 @@ class _NeuralPolicy:
             checker = GripperCollisionChecker(crop, voxel_size=cfg.collision_voxel_m, geometry=GRASPNET_GRIPPER)
             grasps = grasps[~checker.detect(grasps, cfg.approach_dist_m, cfg.collision_thresh)]
         grasps = grasps.sorted()
-        return grasps[: cfg.max_grasps] if cfg.max_grasps else grasps
+        grasps = grasps[: cfg.max_grasps] if cfg.max_grasps else grasps
+        if cfg.centre:
+            T = np.asarray(observation.T_world_camera, dtype=np.float64)
+            above = transform_points(T, crop)[:, 2] > WorkspaceBox().z_min_m  # the objects, not the table
+            grasps = centre_on_cloud(grasps, crop[above])
+        return grasps
 
 
 class GSNetPolicy(_NeuralPolicy):
