@@ -152,8 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4")
     add_config_arguments(p)
     p.add_argument("--out", required=True)
-    p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
-    p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
+    p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out (refused if its arguments differ)")
+    p.add_argument("--overwrite", action="store_true", help="replace results already in --out (the old files move to NAME.old once the new run starts)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 

@@ -27,3 +27,7 @@ class PolicyError(GraspBenchError, RuntimeError):
 
 class CheckpointError(GraspBenchError, ValueError):
     """A checkpoint file is missing, of an unknown format, or does not match the architecture."""
+
+
+class ResultsError(GraspBenchError, ValueError):
+    """A result folder is corrupt, or does not hold the run that ``--resume`` was asked to finish."""

@@ -3,6 +3,8 @@
 Files in the output folder:
 - ``episodes.jsonl``: one JSON line per attempt (``"kind": "attempt"``) and one per finished episode
   (``"kind": "episode"``), flushed and fsynced as they are produced, so a crash loses nothing;
+- ``run.json``: what was asked (run config, object-set and checkpoint hashes), written before the first
+  row, so ``--resume`` can refuse a run with other arguments;
 - ``summary.json``: provenance (versions, object-set hash, seeds, config) and the metrics;
 - ``summary.md``: the table in the paper's layout.
 Everything in the summary is recomputed from the rows (``grasp-bench show`` does the same).
@@ -22,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from grasp_bench.config import SHORTHANDS, BenchConfig, flatten, recorded_settings
-from grasp_bench.errors import ConfigError
+from grasp_bench.errors import ConfigError, ResultsError
 from grasp_bench.observation import Observation
 from grasp_bench.protocol.metrics import compute_metrics
 from grasp_bench.protocol.provenance import file_sha256, versions
@@ -31,6 +33,8 @@ from grasp_bench.protocol.tables import outcome_table, results_table
 EPISODES_FILE = "episodes.jsonl"
 SUMMARY_JSON = "summary.json"
 SUMMARY_MD = "summary.md"
+RUN_JSON = "run.json"
+RESULT_FILES = (EPISODES_FILE, RUN_JSON, SUMMARY_JSON, SUMMARY_MD)
 
 
 @dataclass(frozen=True)
@@ -58,33 +62,82 @@ class RunConfig:
                 "bench": self.bench.to_dict()}
 
 
-class _RowWriter:
-    """Appends JSON lines and makes each durable before returning."""
+def _write_atomically(path: Path, text: str) -> None:
+    """Replace ``path`` by ``text`` all at once: a crash leaves either the old file or the new one."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)  # the rename itself survives a power cut
+    finally:
+        os.close(directory)
 
-    def __init__(self, path: Path, mode: str):
-        self._f = open(path, mode, encoding="utf-8")
+
+def _row_line(row: dict) -> str:
+    return json.dumps(row, sort_keys=True) + "\n"
+
+
+class _RowWriter:
+    """Appends JSON lines and makes each durable before returning.
+
+    Nothing in the folder is touched before the first row arrives, that is once the run has started
+    cleanly (settings checked, the first scene built): a bad argument leaves an existing result as it was.
+    At that first row the old run is moved aside (``overwrite``: each file to ``NAME.old``), ``run.json``
+    records what was asked, and the rows kept by a resume are written to a new file renamed over the old
+    one, so a crash at any moment leaves every finished episode on disk."""
+
+    def __init__(self, out_dir: Path, kept: Sequence[dict], record: dict, replace_old: bool):
+        self._out_dir, self._kept, self._record, self._replace_old = out_dir, list(kept), record, replace_old
+        self._f = None
+
+    def _start(self) -> None:
+        self._out_dir.mkdir(parents=True, exist_ok=True)
+        if self._replace_old:
+            for name in RESULT_FILES:
+                old, aside = self._out_dir / name, self._out_dir / f"{name}.old"
+                if old.exists():
+                    os.replace(old, aside)
+                elif aside.exists():
+                    aside.unlink()  # from an older replaced run: the .old files describe one run
+        _write_atomically(self._out_dir / RUN_JSON, json.dumps(self._record, indent=2, sort_keys=True) + "\n")
+        rows_path = self._out_dir / EPISODES_FILE
+        _write_atomically(rows_path, "".join(_row_line(r) for r in self._kept))
+        self._f = open(rows_path, "a", encoding="utf-8")
 
     def write(self, row: dict) -> None:
-        self._f.write(json.dumps(row, sort_keys=True) + "\n")
+        if self._f is None:
+            self._start()
+        self._f.write(_row_line(row))
         self._f.flush()
         os.fsync(self._f.fileno())
 
     def close(self) -> None:
-        self._f.close()
+        if self._f is not None:
+            self._f.close()
 
 
 def read_rows(path: Path) -> list[dict]:
-    """The rows of an episodes.jsonl; a torn last line (a crash mid-write) is dropped."""
+    """The rows of an episodes.jsonl. A torn last line (a crash mid-write) is dropped; a line that does
+    not parse anywhere else means the file was damaged, and raises ResultsError naming the line."""
     rows = []
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
+    with open(path, encoding="utf-8", errors="replace") as f:
+        lines = [(number, line.strip()) for number, line in enumerate(f, start=1) if line.strip()]
+    for i, (number, line) in enumerate(lines):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            row = None
+        if isinstance(row, dict) and "kind" in row:
+            rows.append(row)
+        elif i < len(lines) - 1:
+            raise ResultsError(
+                f"{path} line {number} is not a result row ({line[:60]!r}); the file was damaged after it was "
+                f"written: restore it from a copy, or rerun with --overwrite"
+            )
     return rows
 
 
@@ -107,7 +160,10 @@ def _suite_scenes(config: RunConfig) -> list[int]:
     from grasp_bench.scene.suites import get_suite
 
     if config.suite == "pile":
-        return list(config.scenes) if config.scenes is not None else [0]
+        scenes = list(config.scenes) if config.scenes is not None else [0]
+        if any(s < 0 for s in scenes):
+            raise ConfigError(f"pile scenes are indices >= 0 (each a new random pile), got {scenes}")
+        return scenes
     n_scenes = len(get_suite(config.suite).scenes)
     scenes = list(config.scenes) if config.scenes is not None else list(range(n_scenes))
     bad = [s for s in scenes if not 0 <= s < n_scenes]
@@ -124,8 +180,87 @@ def make_env(config: RunConfig, privileged: bool = False):
     return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged)
 
 
-def _open_rows(rows_path: Path, resume: bool, overwrite: bool) -> tuple[_RowWriter, set[tuple[int, int]]]:
-    """A writer for ``rows_path`` and the (scene, seed) episodes it already holds (kept on ``resume``)."""
+def _check_out_dir(out_dir: Path) -> None:
+    """``out_dir`` can hold results: a folder (or none yet) inside a folder this user may write to."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"--out {out_dir} is a file; pass a folder (it is created if missing)")
+    existing = next(p for p in (out_dir, *out_dir.parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write results under {existing} (permission denied); pass an --out you can write to")
+
+
+def _run_record(config: RunConfig) -> dict:
+    """What was asked, as run.json and summary.json record it: the run config, the object set and the
+    checkpoint's hash."""
+    from grasp_bench.scene.object_set import load_object_set
+    from grasp_bench.scene.suites import get_suite
+
+    scene = config.bench.scene
+    loaded = load_object_set(scene.object_set if scene.suite == "pile" else get_suite(scene.suite).object_set)
+    checkpoint_hash = None
+    if config.checkpoint:
+        try:
+            checkpoint_hash = file_sha256(Path(config.checkpoint))
+        except OSError:
+            checkpoint_hash = None
+    return {"config": config.to_dict(), "object_set": {"name": loaded.name, "content_hash": loaded.content_hash},
+            "checkpoint_sha256": checkpoint_hash}
+
+
+def _recorded_run(out_dir: Path) -> dict | None:
+    """What an existing result folder says it was asked: run.json, or summary.json for runs written
+    before run.json existed; None when neither is there (a run that crashed before either)."""
+    for name in (RUN_JSON, SUMMARY_JSON):
+        path = out_dir / name
+        if path.exists():
+            try:
+                return json.loads(path.read_text(encoding="utf-8"))
+            except json.JSONDecodeError as exc:
+                raise ResultsError(f"{path} is not valid JSON ({exc}); rerun with --overwrite") from exc
+    return None
+
+
+def _run_differences(recorded: dict, record: dict) -> list[str]:
+    """Each field on which a recorded run and the run asked for now differ, as "field: then -> now"."""
+    then, now = recorded.get("config") or {}, record["config"]
+    pairs = [("policy", then.get("policy"), now["policy"]),
+             ("policy options", then.get("policy_options", {}), now["policy_options"]),
+             ("checkpoint sha256", recorded.get("checkpoint_sha256"), record["checkpoint_sha256"]),
+             ("object set sha256", (recorded.get("object_set") or {}).get("content_hash"),
+              record["object_set"]["content_hash"]),
+             ("seeds", then.get("seeds"), now["seeds"]), ("scenes", then.get("scenes"), now["scenes"])]
+    settings_then, settings_now = recorded_settings(then), recorded_settings(now)
+    pairs += [(key, settings_then.get(key), value) for key, value in settings_now.items()]
+    return [f"{name} was {old!r}, now {new!r}" for name, old, new in pairs if old != new]
+
+
+def _check_same_run(out_dir: Path, rows: list[dict], config: RunConfig, scenes: list[int], record: dict) -> None:
+    """Refuse to finish a run in ``out_dir`` with other arguments than it was started with."""
+    fix = "rerun with the recorded values, or pass --overwrite (or another --out) to start a new run"
+    recorded = _recorded_run(out_dir)
+    if recorded is not None:
+        differences = _run_differences(recorded, record)
+        if differences:
+            raise ResultsError(f"--resume: {out_dir} holds another run ({'; '.join(differences)}); {fix}")
+    planned = {(scene, seed) for scene in scenes for seed in config.seeds}
+    foreign = sorted({(r.get("scene"), r.get("seed")) for r in rows} - planned, key=str)
+    if foreign:
+        raise ResultsError(f"--resume: {out_dir} holds (scene, seed) {foreign[:5]}, which this run does not ask for; {fix}")
+    policies = sorted({str(r.get("policy")) for r in rows} - {config.policy})
+    if policies:
+        raise ResultsError(f"--resume: {out_dir} holds rows of policy {policies[0]!r}, not {config.policy!r}; {fix}")
+
+
+def _open_rows(out_dir: Path, config: RunConfig, scenes: list[int], resume: bool,
+               overwrite: bool) -> tuple[_RowWriter, set[tuple[int, int]]]:
+    """A writer for ``out_dir`` and the (scene, seed) episodes it already holds (kept on ``resume``).
+    Only reads: every refusal happens here, before anything is written."""
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other: pass --resume to finish the run in --out, "
+                          "--overwrite to replace it")
+    _check_out_dir(out_dir)
+    record = {"format": "grasp-bench-run/1", **_run_record(config)}
+    rows_path = out_dir / EPISODES_FILE
     done: set[tuple[int, int]] = set()
     kept: list[dict] = []
     if rows_path.exists() and not overwrite:
@@ -134,12 +269,11 @@ def _open_rows(rows_path: Path, resume: bool, overwrite: bool) -> tuple[_RowWrit
                 f"{rows_path} exists; pass --resume to finish that run or --overwrite to start again"
             )
         old = read_rows(rows_path)
+        _check_same_run(out_dir, old, config, scenes, record)
         done = {_episode_key(r) for r in old if r.get("kind") == "episode"}
         kept = [r for r in old if _episode_key(r) in done]
-    writer = _RowWriter(rows_path, "w")
-    for row in kept:
-        writer.write(row)
-    return writer, done
+    replace_old = overwrite and any((out_dir / name).exists() for name in RESULT_FILES)
+    return _RowWriter(out_dir, kept, record, replace_old), done
 
 
 def run_suite(
@@ -153,13 +287,15 @@ def run_suite(
 ) -> dict:
     """Evaluate ``policy`` on every (scene, seed) of ``config``; returns the summary dict.
 
-    ``resume`` keeps the finished episodes of an existing episodes.jsonl and runs the rest;
-    ``overwrite`` starts afresh. Without either, an existing result folder is an error.
+    ``resume`` keeps the finished episodes of an existing episodes.jsonl and runs the rest (refused
+    when the folder holds a run with other settings, policy, checkpoint, seeds or scenes);
+    ``overwrite`` starts afresh, moving the old files aside once the new run has started. Without
+    either, an existing result folder is an error. A run that fails before its first row leaves
+    ``out_dir`` untouched.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     scenes = _suite_scenes(config)
-    writer, done = _open_rows(out_dir / EPISODES_FILE, resume, overwrite)
+    writer, done = _open_rows(out_dir, config, scenes, resume, overwrite)
     env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)))
     try:
         for scene in scenes:
@@ -176,24 +312,41 @@ def run_suite(
     return write_summary(out_dir, config)
 
 
-def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterator[dict]:
-    """One episode through the public Gym API: yields each attempt's row as it happens, then the
-    episode's row. Every fact in a row comes from the env's ``info``; this loop only times and writes."""
+POLICY_FAULTS = (Exception, SystemExit)
+"""What a policy may raise without ending the run: any error, and ``sys.exit()`` (a plug-in's own
+command-line habits). KeyboardInterrupt is the user's Ctrl-C and still stops the run (rows kept)."""
+
+
+def _policy_fault(exc: BaseException, during: str = "") -> tuple[object, str]:
+    """The action recording a policy's fault as a failed attempt, and its short traceback."""
     from grasp_bench.envs.clutter_clear import PolicyFailure
 
+    return PolicyFailure(f"{during}{type(exc).__name__}: {exc}".strip()[:500]), traceback.format_exc(limit=3)
+
+
+def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterator[dict]:
+    """One episode through the public Gym API: yields each attempt's row as it happens, then the
+    episode's row. Every fact in a row comes from the env's ``info``; this loop only times and writes.
+    A policy fault (in ``reset`` or ``plan``) fails the attempts it concerns, never the run."""
     obs, info = env.reset(seed=_env_seed(config, scene, seed), options={} if config.suite == "pile" else {"scene": scene})
-    policy.reset(_policy_seed(scene, seed))
+    reset_fault = None
+    try:
+        policy.reset(_policy_seed(scene, seed))
+    except POLICY_FAULTS as exc:  # a policy that cannot start this episode fails each of its attempts
+        reset_fault = _policy_fault(exc, during="reset() raised ")
     head = {"policy": config.policy, "suite": config.suite, "scene": scene, "scene_name": info["scene"]["name"],
             "seed": seed}
     first, done = info, False
     while not done:
         observation = Observation.from_gym(obs, info.get("privileged"))
         t0 = time.perf_counter()
-        try:
-            action, tb = policy.plan(observation), None
-        except Exception as exc:  # a faulty policy fails this attempt, never the run
-            action = PolicyFailure(f"{type(exc).__name__}: {exc}".strip()[:500])
-            tb = traceback.format_exc(limit=3)
+        if reset_fault is not None:
+            action, tb = reset_fault
+        else:
+            try:
+                action, tb = policy.plan(observation), None
+            except POLICY_FAULTS as exc:  # a faulty policy fails this attempt, never the run
+                action, tb = _policy_fault(exc)
         t1 = time.perf_counter()
         obs, _, terminated, truncated, info = env.step(action)
         timing = {"plan_s": round(t1 - t0, 4), "step_s": round(time.perf_counter() - t1, 4)}
@@ -211,33 +364,18 @@ def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterat
 
 
 def write_summary(out_dir: Path, config: RunConfig) -> dict:
-    """Recompute the metrics from episodes.jsonl and write summary.json and summary.md."""
-    from grasp_bench.scene.object_set import load_object_set
-    from grasp_bench.scene.suites import get_suite
-
+    """Recompute the metrics from episodes.jsonl and write summary.json and summary.md (each replaced
+    atomically)."""
     rows = read_rows(Path(out_dir) / EPISODES_FILE)
-    metrics = compute_metrics(rows)
-    scene = config.bench.scene
-    loaded = load_object_set(scene.object_set if scene.suite == "pile" else get_suite(scene.suite).object_set)
-    checkpoint_hash = None
-    if config.checkpoint:
-        try:
-            checkpoint_hash = file_sha256(Path(config.checkpoint))
-        except OSError:
-            checkpoint_hash = None
     summary = {
         # /2: the settings are the nested tree under config.bench (/1 had flat keys; both still read).
         "format": "grasp-bench-results/2",
-        "config": config.to_dict(),
-        "object_set": {"name": loaded.name, "content_hash": loaded.content_hash},
-        "checkpoint_sha256": checkpoint_hash,
+        **_run_record(config),
         "versions": versions(),
-        "metrics": metrics,
+        "metrics": compute_metrics(rows),
     }
-    with open(Path(out_dir) / SUMMARY_JSON, "w", encoding="utf-8") as f:
-        json.dump(summary, f, indent=2, sort_keys=True)
-    with open(Path(out_dir) / SUMMARY_MD, "w", encoding="utf-8") as f:
-        f.write(render_markdown([(config.policy, summary)]))
+    _write_atomically(Path(out_dir) / SUMMARY_JSON, json.dumps(summary, indent=2, sort_keys=True))
+    _write_atomically(Path(out_dir) / SUMMARY_MD, render_markdown([(config.policy, summary)]))
     return summary
 
 
@@ -271,21 +409,24 @@ def load_summary(path: Path) -> dict:
     path = Path(path)
     folder = path.parent if path.is_file() else path
     rows_path = folder / EPISODES_FILE
-    summary_path = folder / SUMMARY_JSON
     if not rows_path.exists():
         raise ConfigError(f"{folder} holds no {EPISODES_FILE}; point at a folder written by `grasp-bench evaluate`")
-    summary = {}
-    if summary_path.exists():
-        try:
-            summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{summary_path} is not valid JSON ({exc})") from exc
     rows = read_rows(rows_path)
+    if not any(r.get("kind") == "episode" for r in rows):
+        raise ResultsError(f"{rows_path} holds no finished episode yet; finish the run with `grasp-bench evaluate "
+                           f"... --resume --out {folder}`")
+    summary = {}
+    for name in (SUMMARY_JSON, RUN_JSON):  # run.json: what a run that crashed before its summary was asked
+        summary_path = folder / name
+        if summary_path.exists():
+            try:
+                summary = json.loads(summary_path.read_text(encoding="utf-8"))
+            except json.JSONDecodeError as exc:
+                raise ConfigError(f"{summary_path} is not valid JSON ({exc})") from exc
+            break
     if not summary:
-        first = next((r for r in rows if r.get("kind") == "episode"), None)
-        if first is None:
-            raise ConfigError(f"{rows_path} holds no finished episode yet")
-        # No summary.json (a crashed run): the rows name the suite; other settings are unknown.
+        first = next(r for r in rows if r.get("kind") == "episode")
+        # No summary.json nor run.json (a run of an older version that crashed): the rows name the suite.
         summary = {"config": {"policy": first["policy"], "suite": first["suite"],
                               "seeds": sorted({r["seed"] for r in rows if "seed" in r})}}
     summary["metrics"] = compute_metrics(rows)

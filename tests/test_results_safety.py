@@ -1,0 +1,331 @@
+"""Fault injection on result folders (issue 13): nothing a user types, and no policy fault, destroys
+finished results or leaves a folder that blocks the corrected command.
+
+Every run here uses the floating hand, the ideal sensor and at most two attempts per episode, so each
+finishes in seconds."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from grasp_bench.cli import main
+from grasp_bench.config import BenchConfig, with_overrides
+from grasp_bench.errors import ResultsError
+from grasp_bench.grasp import GraspSet
+from grasp_bench.protocol import runner
+from grasp_bench.protocol.compare import load_result
+from grasp_bench.protocol.runner import EPISODES_FILE, RUN_JSON, SUMMARY_JSON, RunConfig, read_rows, run_suite
+from helpers import write_plugin_distribution
+
+FAST = ["--executor", "floating", "--noise", "ideal", "--set", "protocol.max_attempts=2", "--quiet"]
+FAST_BENCH = with_overrides(BenchConfig(), {"executor.mode": "floating", "sensor.noise": "ideal",
+                                            "protocol.max_attempts": 2})
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in r.items() if k != "timing"} for r in rows]
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished two-scene run of the random policy, to copy and attack."""
+    out = tmp_path_factory.mktemp("finished") / "run"
+    assert main(["evaluate", "--policy", "random", "--scenes", "0", "1", "--seeds", "0", *FAST, "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture
+def run_copy(finished, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    return out
+
+
+BAD_ARGUMENTS = [
+    (["--noise", "bogus"], "noise tier"),
+    (["--camera", "webcam"], "camera preset"),
+    (["--executor", "teleport"], "executor mode"),
+    (["--backend", "mujoco"], "unknown backend"),
+    (["--suite", "huge"], "unknown suite"),
+    (["--scenes", "7"], "scenes 0..4"),
+    (["--scenes", "-1"], "scenes 0..4"),
+    (["--grip-force", "0"], "grip_force_n must be positive"),
+    (["--grip-force", "-5"], "grip_force_n must be positive"),
+    (["--grip-force", "nan"], "finite float"),
+    (["--suite", "pile", "--pile-size", "0"], "pile_size"),
+    (["--suite", "pile", "--pile-size", "100"], "between 1 and 36"),
+    (["--suite", "pile", "--object-set", "nowhere"], "no object set 'nowhere'"),
+    (["--suite", "pile", "--scenes", "-2"], "pile scenes are indices >= 0"),
+]
+
+
+def _evaluate(out, *extra):
+    # the settings under test come last, so they replace FAST's where both set one
+    return main(["evaluate", "--policy", "random", "--seeds", "0", "--executor", "floating", "--quiet",
+                 "--set", "protocol.max_attempts=2", *extra, "--out", str(out)])
+
+
+@pytest.mark.parametrize("bad, message", BAD_ARGUMENTS, ids=[" ".join(b) for b, _ in BAD_ARGUMENTS])
+def test_a_typo_with_overwrite_leaves_a_finished_run_byte_for_byte(bad, message, run_copy, capsys):
+    before = _snapshot(run_copy)
+    assert _evaluate(run_copy, "--overwrite", *bad) == 1
+    assert message in _one_error_line(capsys)
+    assert _snapshot(run_copy) == before
+
+
+@pytest.mark.parametrize("bad, message", BAD_ARGUMENTS[:6], ids=[" ".join(b) for b, _ in BAD_ARGUMENTS[:6]])
+def test_a_bad_argument_writes_nothing_so_the_corrected_command_runs(bad, message, tmp_path, capsys):
+    out = tmp_path / "new"
+    assert _evaluate(out, "--scenes", "0", *bad) == 1
+    assert message in _one_error_line(capsys)
+    assert not out.exists()
+    assert _evaluate(out, "--scenes", "0") == 0
+    assert [r["kind"] for r in read_rows(out / EPISODES_FILE)][-1] == "episode"
+
+
+def test_overwrite_moves_the_old_run_aside_once_the_new_one_started(run_copy, capsys):
+    before = _snapshot(run_copy)
+    assert _evaluate(run_copy, "--scenes", "2", "--overwrite") == 0
+    assert {r["scene"] for r in read_rows(run_copy / EPISODES_FILE)} == {2}
+    assert {name: (run_copy / f"{name}.old").read_bytes() for name in before} == before
+
+
+@pytest.mark.parametrize("argv_extra, message", [
+    (["--resume", "--overwrite"], "exclude each other"),
+    (["--scenes", "0"], "--resume"),
+])
+def test_conflicting_flags_and_an_existing_folder_are_refused_untouched(argv_extra, message, run_copy, capsys):
+    before = _snapshot(run_copy)
+    assert _evaluate(run_copy, *argv_extra) == 1
+    assert message in _one_error_line(capsys)
+    assert _snapshot(run_copy) == before
+
+
+def test_out_naming_a_file_is_one_line(tmp_path, capsys):
+    target = tmp_path / "results.txt"
+    target.write_text("mine")
+    assert _evaluate(target, "--scenes", "0") == 1
+    assert "is a file; pass a folder" in _one_error_line(capsys)
+    assert target.read_text() == "mine"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write anywhere: a permission error cannot be staged")
+def test_an_unwritable_out_is_one_line(tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    assert _evaluate(locked / "run", "--scenes", "0") == 1
+    assert "permission denied" in _one_error_line(capsys)
+
+
+# -- resume -----------------------------------------------------------------------------------------
+def _crashed(run_copy):
+    """``run_copy`` as a crash in its second episode leaves it: no summary, half of scene 1's rows."""
+    lines = (run_copy / EPISODES_FILE).read_text().splitlines(keepends=True)
+    end_of_first = next(i for i, line in enumerate(lines) if '"kind": "episode"' in line)
+    (run_copy / EPISODES_FILE).write_text("".join(lines[: end_of_first + 2]) + '{"kind": "att')
+    for name in ("summary.json", "summary.md"):
+        (run_copy / name).unlink()
+    return run_copy
+
+
+def test_a_crash_while_resume_rewrites_the_rows_keeps_every_finished_episode(run_copy, monkeypatch):
+    crashed = _crashed(run_copy)
+    before = (crashed / EPISODES_FILE).read_bytes()
+
+    replace = os.replace
+
+    def dies(src, dst):  # the process dies between writing the new rows file and renaming it
+        if os.path.basename(dst) == EPISODES_FILE:
+            raise KeyboardInterrupt
+        replace(src, dst)
+
+    monkeypatch.setattr(runner.os, "replace", dies)
+    config = RunConfig(policy="random", scenes=(0, 1), seeds=(0,), bench=FAST_BENCH)
+    from grasp_bench.policies.registry import make_policy
+
+    with pytest.raises(KeyboardInterrupt):
+        run_suite(make_policy("random", {}), config, crashed, resume=True)
+    assert (crashed / EPISODES_FILE).read_bytes() == before
+
+
+MISMATCHES = [
+    (["--policy", "antipodal"], "policy was 'random', now 'antipodal'"),
+    (["--noise", "fast"], "sensor.noise was 'ideal', now 'fast'"),
+    (["--executor", "arm"], "executor.mode was 'floating', now 'arm'"),
+    (["--seeds", "3"], "seeds was [0], now [3]"),
+    (["--scenes", "1"], "scenes was [0, 1], now [1]"),
+    (["--set", "executor.lift_height_m=0.2"], "executor.lift_height_m was"),
+]
+
+
+@pytest.mark.parametrize("change, message", MISMATCHES, ids=[" ".join(c) for c, _ in MISMATCHES])
+def test_resume_refuses_a_run_with_other_arguments(change, message, run_copy, capsys):
+    crashed = _crashed(run_copy)
+    before = _snapshot(crashed)
+    argv = ["evaluate", "--policy", "random", "--scenes", "0", "1", "--seeds", "0", *FAST]
+    flag = change[0]
+    if flag in argv and flag != "--set":  # replace the flag's value rather than add a second one
+        i = argv.index(flag)
+        end = i + 1
+        while end < len(argv) and not argv[end].startswith("--"):
+            end += 1
+        argv[i:end] = change
+    else:
+        argv += change
+    assert main([*argv, "--resume", "--out", str(crashed)]) == 1
+    err = _one_error_line(capsys)
+    assert message in err and "--overwrite" in err
+    assert _snapshot(crashed) == before
+
+
+def test_resume_of_a_folder_without_run_json_checks_the_rows(run_copy, capsys):
+    crashed = _crashed(run_copy)
+    (crashed / RUN_JSON).unlink()  # as an older version left a crashed run
+    assert main(["evaluate", "--policy", "random", "--scenes", "1", "--seeds", "0", *FAST, "--resume",
+                 "--out", str(crashed)]) == 1
+    assert "holds (scene, seed) [(0, 0)]" in _one_error_line(capsys)
+
+
+def test_resume_with_the_same_arguments_finishes_to_the_uninterrupted_rows(finished, run_copy):
+    crashed = _crashed(run_copy)
+    assert main(["evaluate", "--policy", "random", "--scenes", "0", "1", "--seeds", "0", *FAST, "--resume",
+                 "--out", str(crashed)]) == 0
+    assert _without_timing(read_rows(crashed / EPISODES_FILE)) == _without_timing(read_rows(finished / EPISODES_FILE))
+
+
+KILLER = """
+    import os, signal
+    from grasp_bench.grasp import GraspSet
+    class Killer:
+        name = "killer"
+        requires_privileged = False
+        def __init__(self):
+            self.calls = 0
+        def reset(self, seed):
+            pass
+        def plan(self, observation):
+            self.calls += 1
+            if str(self.calls) == os.environ.get("KILL_AT_PLAN"):
+                os.kill(os.getpid(), signal.SIGKILL)
+            return GraspSet.empty()
+"""
+
+
+@pytest.mark.parametrize("kill_at_plan, rows_left", [(2, 1), (3, 3)])  # mid-episode; just after one ended
+def test_sigkill_then_resume_gives_the_uninterrupted_rows(kill_at_plan, rows_left, tmp_path):
+    plugin = tmp_path / "plugin"
+    plugin.mkdir()
+    write_plugin_distribution(plugin, "killerpolicy", "killer", "Killer", KILLER)
+
+    def evaluate(out, *extra, kill=None):
+        env = {**os.environ, "PYTHONPATH": str(plugin)}
+        env.pop("KILL_AT_PLAN", None)
+        if kill is not None:
+            env["KILL_AT_PLAN"] = str(kill)
+        argv = [sys.executable, "-m", "grasp_bench.cli", "evaluate", "--policy", "killer", "--scenes", "0", "1",
+                *FAST, "--out", str(out), *extra]
+        return subprocess.run(argv, env=env, capture_output=True, text=True, cwd=tmp_path)
+
+    assert evaluate(tmp_path / "whole").returncode == 0
+    killed = evaluate(tmp_path / "killed", kill=kill_at_plan)
+    assert killed.returncode == -signal.SIGKILL
+    assert len(read_rows(tmp_path / "killed" / EPISODES_FILE)) == rows_left
+    resumed = evaluate(tmp_path / "killed", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    whole, killed_rows = (read_rows(p / EPISODES_FILE) for p in (tmp_path / "whole", tmp_path / "killed"))
+    assert _without_timing(killed_rows) == _without_timing(whole)
+
+
+# -- readers ----------------------------------------------------------------------------------------
+def test_show_and_compare_refuse_a_corrupt_line_mid_file(run_copy, capsys):
+    lines = (run_copy / EPISODES_FILE).read_text().splitlines(keepends=True)
+    lines[1] = '{"kind": "attempt", "outc\n'
+    (run_copy / EPISODES_FILE).write_text("".join(lines))
+    assert main(["show", str(run_copy)]) == 1
+    assert "line 2 is not a result row" in _one_error_line(capsys)
+    with pytest.raises(ResultsError, match="line 2"):
+        load_result(run_copy)
+
+
+def test_a_torn_last_line_is_still_dropped_silently(finished, run_copy, capsys):
+    with open(run_copy / EPISODES_FILE, "a") as f:
+        f.write('{"kind": "attempt", "sce')
+    assert main(["show", "--json", str(run_copy)]) == 0
+    shown = json.loads(capsys.readouterr().out)["random"]
+    assert shown == json.loads((finished / SUMMARY_JSON).read_text())["metrics"]
+
+
+def test_show_refuses_a_folder_without_a_finished_episode(tmp_path, capsys):
+    (tmp_path / EPISODES_FILE).write_text("")
+    (tmp_path / SUMMARY_JSON).write_text(json.dumps({"config": {"policy": "random", "seeds": [0]}}))
+    assert main(["show", str(tmp_path)]) == 1
+    assert "no finished episode" in _one_error_line(capsys)
+
+
+# -- policy faults ----------------------------------------------------------------------------------
+class _Fault:
+    """A policy that does ``fault`` in ``where`` ("reset" or "plan"), and otherwise proposes nothing."""
+
+    requires_privileged = False
+
+    def __init__(self, where, fault):
+        self.name, self.where, self.fault = "fault", where, fault
+
+    def reset(self, seed):
+        if self.where == "reset":
+            self.fault()
+
+    def plan(self, observation):
+        if self.where == "plan":
+            self.fault()
+        return GraspSet.empty()
+
+
+def _raise(exc):
+    def fault():
+        raise exc
+    return fault
+
+
+@pytest.mark.parametrize("where, fault, detail", [
+    ("reset", _raise(RuntimeError("no weights on this GPU")), "reset() raised RuntimeError: no weights on this GPU"),
+    ("reset", lambda: sys.exit(3), "reset() raised SystemExit: 3"),
+    ("plan", lambda: sys.exit(3), "SystemExit: 3"),
+])
+def test_policy_faults_are_failed_attempts_and_the_run_goes_on(where, fault, detail, tmp_path):
+    config = RunConfig(policy="fault", scenes=(0, 1), bench=FAST_BENCH)
+    summary = run_suite(_Fault(where, fault), config, tmp_path)
+    attempts = [r for r in read_rows(tmp_path / EPISODES_FILE) if r["kind"] == "attempt"]
+    assert len(attempts) == 4 and {r["outcome"] for r in attempts} == {"policy_error"}
+    assert {r["detail"] for r in attempts} == {detail} and "Traceback" in attempts[0]["traceback"]
+    assert summary["metrics"]["episodes"] == 2
+
+
+def test_ctrl_c_in_a_policy_still_stops_the_run_and_keeps_its_rows(tmp_path, monkeypatch, capsys):
+    calls = []
+
+    def second_plan_interrupts():
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr("grasp_bench.policies.registry.make_policy",
+                        lambda name, options, checkpoint=None: _Fault("plan", second_plan_interrupts))
+    assert _evaluate(tmp_path / "run", "--scenes", "0", "1") == 130
+    assert "rerun with --resume" in _one_error_line(capsys)
+    assert [r["kind"] for r in read_rows(tmp_path / "run" / EPISODES_FILE)] == ["attempt"]
