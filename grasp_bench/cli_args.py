@@ -25,8 +25,10 @@ def parse_seeds(text: list[str]) -> tuple[int, ...]:
                 continue
             try:
                 if "-" in part[1:]:
-                    lo, hi = part.split("-", 1)
-                    seeds.extend(range(int(lo), int(hi) + 1))
+                    lo, hi = (int(end) for end in part.split("-", 1))
+                    if hi < lo:
+                        raise argparse.ArgumentTypeError(f"seed range {part!r} is reversed; write {hi}-{lo}")
+                    seeds.extend(range(lo, hi + 1))
                 else:
                     seeds.append(int(part))
             except ValueError:

@@ -87,10 +87,11 @@ def test_set_reaches_the_env_and_the_summary_records_the_whole_tree(tmp_path):
     assert bench == expected  # every field, the mount written back as the default it equals
 
 
-def test_bad_seeds_are_a_usage_error(capsys):
+@pytest.mark.parametrize("seeds, message", [("zero", "whole numbers"), ("5-1", "seed range '5-1' is reversed; write 1-5")])
+def test_bad_seeds_are_a_usage_error(seeds, message, capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["evaluate", "--policy", "antipodal", "--seeds", "zero", "--out", "x"])
-    assert exc.value.code == 2
+        main(["evaluate", "--policy", "antipodal", "--seeds", seeds, "--out", "x"])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_list_shows_builtins_and_an_installed_plugin(tmp_path):
