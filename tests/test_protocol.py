@@ -8,8 +8,10 @@ import pytest
 from grasp_bench.config import BenchConfig
 from grasp_bench.errors import ConfigError
 from grasp_bench.observation import Observation
-from grasp_bench.protocol.metrics import compute_metrics
+from grasp_bench.protocol import compare
+from grasp_bench.protocol.metrics import METRICS, SIZE_CLASS_METRICS, TABLE_METRICS, Rate, compute_metrics
 from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, load_summary, read_rows, run_suite
+from grasp_bench.protocol.tables import results_table
 from helpers import GroundTruthTopDownPolicy
 
 
@@ -113,19 +115,50 @@ def _episode(scene, seed, successes, attempts, present, small_present, small_rem
             "size_classes_removed": {"small": small_removed, "medium": successes - small_removed, "large": 0}}
 
 
-def test_metrics_follow_their_definitions():
-    rows = [
+def _two_episodes():
+    return [
         *[{"kind": "attempt", "outcome": o} for o in ["success"] * 6 + ["success"] * 2 + ["empty_close"] * 2],
         _episode(0, 0, successes=6, attempts=6, present=6, small_present=5, small_removed=5),
         _episode(1, 0, successes=2, attempts=4, present=6, small_present=6, small_removed=2),
     ]
-    m = compute_metrics(rows)
+
+
+def test_metrics_follow_their_definitions():
+    m = compute_metrics(_two_episodes())
     assert m["success_rate"]["value"] == pytest.approx(8 / 10)
     assert m["completion_rate"]["value"] == pytest.approx(1 / 2)
     assert m["declutter_rate"]["value"] == pytest.approx(8 / 12)
     assert m["small_object_success"]["value"] == pytest.approx(7 / 11)
     assert m["per_scene"]["s1"] == {"successes": 2, "attempts": 4, "episodes": 1, "cleared": 0}
     assert m["outcomes"] == {"empty_close": 2, "success": 8}
+
+
+def test_summary_tables_and_compare_count_through_one_metric_table():
+    rows = _two_episodes()
+    m = compute_metrics(rows)
+    episodes = [r for r in rows if r["kind"] == "episode"]
+    rates = {name for name, value in m.items() if isinstance(value, dict) and "numerator" in value}
+    assert rates == {metric.name for metric in METRICS}
+    assert set(m["size_class_success"]) == {metric.name for metric in SIZE_CLASS_METRICS}
+    for metric in (*METRICS, *SIZE_CLASS_METRICS):
+        counts = [metric.count(e) for e in episodes]
+        assert metric.rate(m) == Rate(sum(n for n, _ in counts), sum(d for _, d in counts))
+    assert compare.METRICS == tuple(metric.name for metric in METRICS)
+    units = compare.unit_counts(rows)
+    assert [Rate(int(n), int(d)) for n, d in zip(*units.totals())] == [metric.rate(m) for metric in METRICS]
+    table = results_table([("p", m)])
+    for metric in TABLE_METRICS:
+        assert f"| **{metric.label}** | {metric.rate(m).text()} |" in table
+    assert "| **medium objects removed** | 100.0% (1/1) |" in table
+    assert "| **large objects removed** | n/a (0/0) |" in table
+
+
+def test_an_unfinished_episode_counts_in_no_rate():
+    rows = _two_episodes() + [{"kind": "attempt", "outcome": "empty_close"}]  # a crash mid-episode
+    m, finished = compute_metrics(rows), compute_metrics(_two_episodes())
+    for metric in (*METRICS, *SIZE_CLASS_METRICS):
+        assert metric.rate(m) == metric.rate(finished)
+    assert m["outcomes"]["empty_close"] == 3 and m["attempts"] == 11
 
 
 def test_show_recomputes_from_rows(one_scene_run):

@@ -29,6 +29,8 @@ import numpy as np
 
 from grasp_bench.config import recorded_settings
 from grasp_bench.errors import ConfigError
+from grasp_bench.protocol.metrics import METRICS as METRIC_TABLE
+from grasp_bench.protocol.metrics import Rate
 from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, read_rows
 
 __all__ = [
@@ -37,13 +39,8 @@ __all__ = [
     "render_markdown", "unit_counts",
 ]
 
-METRICS = ("success_rate", "completion_rate", "declutter_rate", "small_object_success")
-"""The metrics compared, in report order (definitions in protocol/metrics.py)."""
-
-METRIC_LABELS = {
-    "success_rate": "success rate", "completion_rate": "completion rate",
-    "declutter_rate": "declutter rate", "small_object_success": "small-object success",
-}
+METRICS = tuple(m.name for m in METRIC_TABLE)
+"""Names of the metrics compared, in report order: the headline rates of protocol/metrics.py's table."""
 
 # Below 5 seeds x 5 scenes the interval under-covers: 8-14 % false alarms at 5-15 episodes in
 # benchmarks/power_analysis.py (results/power_analysis.json), against 3-8.5 % from 25 episodes on.
@@ -188,12 +185,8 @@ def unit_counts(rows: list[dict], source: str = "rows") -> UnitCounts:
         if key in per_unit:
             raise ConfigError(f"{source}: episode (scene {key[0]}, seed {key[1]}) appears twice; "
                               "a result folder holds each (scene, seed) once")
-        small_present = int(row["size_classes_present"].get("small", 0))
-        small_removed = int(row["size_classes_removed"].get("small", 0))
-        per_unit[key] = (
-            [int(row["successes"]), int(bool(row["cleared"])), int(row["objects_removed_by_success"]), small_removed],
-            [int(row["attempts"]), 1, int(row["objects_initial"]), small_present],
-        )
+        counts = [m.count(row) for m in METRIC_TABLE]
+        per_unit[key] = ([n for n, _ in counts], [d for _, d in counts])
     if not per_unit:
         raise ConfigError(f"{source} holds no finished episode; run `grasp-bench evaluate` to completion first")
     units = tuple(sorted(per_unit))
@@ -418,12 +411,6 @@ def _describe(result: ResultSet) -> dict:
 
 
 # -- the report ------------------------------------------------------------------------------------
-def _rate_cell(rate: dict) -> str:
-    if rate["value"] is None:
-        return f"n/a ({rate['numerator']}/{rate['denominator']})"
-    return f"{100 * rate['value']:.1f}% ({rate['numerator']}/{rate['denominator']})"
-
-
 def _points(x: float) -> str:
     return f"{100 * x:+.1f}"
 
@@ -446,13 +433,13 @@ def render_markdown(report: dict) -> str:
         lines += ["", f"### `{cand['label']}` ({cand['path']})", "",
                   "| metric | baseline | candidate | difference, pts [95 % CI] | verdict |",
                   "|---|---|---|---|---|"]
-        for metric in METRICS:
-            m = comp["metrics"][metric]
+        for metric in METRIC_TABLE:
+            m = comp["metrics"][metric.name]
             diff = ("n/a" if m["difference"] is None else
                     f"{_points(m['difference'])} [{_points(m['ci_low'])}, {_points(m['ci_high'])}]")
             verdict = f"**{m['verdict']}**" if m["verdict"] in (BETTER, WORSE) else m["verdict"]
-            lines.append(f"| {METRIC_LABELS[metric]} | {_rate_cell(m['baseline'])} | {_rate_cell(m['candidate'])} "
-                         f"| {diff} | {verdict} |")
+            baseline, candidate = Rate.from_dict(m["baseline"]).text(), Rate.from_dict(m["candidate"]).text()
+            lines.append(f"| {metric.label} | {baseline} | {candidate} | {diff} | {verdict} |")
         for gate in comp["gates"]:
             state = "**FAILED**" if gate["failed"] else "passed"
             relation = "<" if gate["failed"] else ">="

@@ -3,11 +3,7 @@ per policy, cells ``successes/attempts``; then the aggregate rates."""
 
 from __future__ import annotations
 
-from grasp_bench.protocol.metrics import SIZE_CLASSES, Rate
-
-
-def _rate(d: dict) -> Rate:
-    return Rate(d["numerator"], d["denominator"])
+from grasp_bench.protocol.metrics import TABLE_METRICS
 
 
 def results_table(columns: list[tuple[str, dict]]) -> str:
@@ -25,12 +21,8 @@ def results_table(columns: list[tuple[str, dict]]) -> str:
     def row(title: str, pick) -> str:
         return f"| **{title}** | " + " | ".join(pick(m) for _, m in columns) + " |"
 
-    lines.append(row("success rate", lambda m: f"{_rate(m['success_rate']).percent()} ({_rate(m['success_rate']).cell()})"))
-    lines.append(row("completion rate", lambda m: f"{_rate(m['completion_rate']).percent()} ({_rate(m['completion_rate']).cell()})"))
-    lines.append(row("declutter rate", lambda m: f"{_rate(m['declutter_rate']).percent()} ({_rate(m['declutter_rate']).cell()})"))
-    for cls in SIZE_CLASSES:
-        lines.append(row(f"{cls} objects removed", lambda m, c=cls: (
-            f"{_rate(m['size_class_success'][c]).percent()} ({_rate(m['size_class_success'][c]).cell()})")))
+    for metric in TABLE_METRICS:
+        lines.append(row(metric.label, lambda m, metric=metric: metric.rate(m).text()))
     return "\n".join(lines) + "\n"
 
 
