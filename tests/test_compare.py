@@ -18,7 +18,7 @@ from grasp_bench.protocol.compare import (
     METRICS, BootstrapConfig, IncomparableResultsError, compare_results, load_result, paired_bootstrap,
     parse_gate, unit_counts,
 )
-from grasp_bench.protocol.compare_cli import EXIT_CANNOT_COMPARE, EXIT_OK, EXIT_WORSE
+from grasp_bench.cli.compare import EXIT_CANNOT_COMPARE, EXIT_OK, EXIT_WORSE
 from grasp_bench.protocol.metrics import compute_metrics
 from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON, RunConfig, read_rows, run_suite
 

@@ -96,6 +96,34 @@ def test_design_walls_hold(source, forbidden):
     assert _crossings(source, forbidden) == {}
 
 
+_TALKS_TO_THE_USER = {"print", "input", "exit", "quit"}
+"""Builtins only a command line may call: the library raises and logs (STYLE.md 12)."""
+_PRINTS_PENDING = {"grasp_bench.simgraspnet.cli": "dataset/train subcommands, still to move into grasp_bench.cli"}
+"""Modules known to print, each with why it is not fixed yet; the test fails once one is clean, so the list shrinks."""
+
+
+def _talks_to_the_user(path: Path) -> list[str]:
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        if isinstance(func, ast.Name) and func.id in _TALKS_TO_THE_USER:
+            found.append(f"{func.id}() line {node.lineno}")
+        elif isinstance(func, ast.Attribute) and func.attr == "exit" and getattr(func.value, "id", None) in ("sys", "os"):
+            found.append(f"{func.value.id}.exit() line {node.lineno}")
+    return found
+
+
+def test_only_the_cli_package_prints_or_exits():
+    offenders = {name: _talks_to_the_user(path) for name, path in MODULES.items()
+                 if not _within(name, "grasp_bench.cli") and name not in _PRINTS_PENDING}
+    assert {k: v for k, v in offenders.items() if v} == {}
+    assert _talks_to_the_user(MODULES["grasp_bench.cli"]), "the scan must see the CLI's own prints"
+    for name in _PRINTS_PENDING:
+        assert _talks_to_the_user(MODULES[name]), f"{name} no longer prints: drop it from _PRINTS_PENDING"
+
+
 def test_the_runner_uses_the_public_gym_api_only():
     text = (PACKAGE / "protocol" / "runner.py").read_text(encoding="utf-8")
     assert ".unwrapped" not in text and "._world" not in text and "._suite" not in text

@@ -13,7 +13,7 @@ import re
 import sys
 from pathlib import Path
 
-from grasp_bench.cli_args import add_config_arguments
+from grasp_bench.cli.args import add_config_arguments
 
 EXIT_OK, EXIT_WORSE, EXIT_CANNOT_COMPARE = 0, 1, 2
 
@@ -81,7 +81,7 @@ def _folder_name(index: int, entry: dict) -> str:
 
 
 def _evaluate(args, seeds) -> list[Path]:
-    from grasp_bench.cli_args import config_from_args
+    from grasp_bench.cli.args import config_from_args
     from grasp_bench.errors import ConfigError
     from grasp_bench.policies.registry import make_policy
     from grasp_bench.protocol.runner import RunConfig, run_suite
@@ -109,7 +109,7 @@ def _evaluate(args, seeds) -> list[Path]:
 
 def cmd_compare(args) -> int:
     """Run ``grasp-bench compare``; prints the table and returns the exit code."""
-    from grasp_bench.cli_args import parse_seeds
+    from grasp_bench.cli.args import parse_seeds
     from grasp_bench.errors import GraspBenchError
     from grasp_bench.protocol.compare import BootstrapConfig, compare_results, parse_gate, render_markdown
 

@@ -1,4 +1,7 @@
-"""`grasp-bench`: the command line. The only place that prints or chooses exit codes."""
+"""`grasp-bench`: the command line. The only place that prints or chooses exit codes.
+
+``args`` builds the flags shared by ``evaluate`` and ``compare``; ``compare`` is that subcommand.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ import logging
 import sys
 from pathlib import Path
 
-from grasp_bench.cli_args import add_config_arguments, config_from_args, parse_seeds
+from grasp_bench.cli.args import add_config_arguments, config_from_args, parse_seeds
 from grasp_bench.config import BenchConfig, flatten
 from grasp_bench.errors import GraspBenchError
 
@@ -182,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", nargs="+")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_show)
-    from grasp_bench.protocol.compare_cli import add_compare_parser
+    from grasp_bench.cli.compare import add_compare_parser
     add_compare_parser(sub)
     from grasp_bench.simgraspnet.cli import add_dataset_parser, add_train_parser
     add_dataset_parser(sub)
@@ -211,6 +214,3 @@ def main(argv: list[str] | None = None) -> int:
         print("grasp-bench: interrupted; rows written so far are kept (rerun with --resume)", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())
