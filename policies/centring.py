@@ -9,6 +9,10 @@ from that push: replaying the labels on the delicate suite, 9 of 93 attempts clo
 (``empty_close``) and 8 slipped (docs/neural_collapse.md). This refinement moves each grasp along its
 closing axis to the middle of the observed points inside its jaws, where the closed jaws would hold the
 object. It reads only the depth cloud, so it is a fair post-processing step for any policy.
+
+Measured, it did not pay: replaying the labels with it lowered success on delicate scene 1 from 23/31 to
+13/24 (the partial cloud's extent is not the object's, and neighbours inside the open jaws pull the centre
+off), so the policies keep it as an option, off by default.
 """
 
 from __future__ import annotations

@@ -16,12 +16,13 @@ It reads ground truth from ``observation.privileged`` (as the oracle does): ``ob
 4. the scene mask of :func:`grasp_bench.simgraspnet.scenes.grasp_collision` (every object's surface
    and the table, with the hand opened and shaped as the executor runs it), tested best first until ``top_k`` grasps survive;
    each keeps the shallowest collision-free depth of its best score (ECO's ``generate_economic``);
-5. each grasp centred on the observed object points between its jaws (:mod:`~grasp_bench.policies.centring`).
+5. optionally (``centre``), each grasp centred on the observed object points between its jaws.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,9 +65,14 @@ class LabelReplayConfig:
     """Spacing of the objects' surface sample in the collision test (SceneDataConfig's default), metres."""
     top_k: int = 100
     """Grasps returned at most."""
-    centre: bool = True
+    centre: bool = False
     """Move each grasp along its closing axis to the middle of the observed object points between its
-    jaws (:func:`~grasp_bench.policies.centring.centre_on_cloud`), as the neural policies do."""
+    jaws (:func:`~grasp_bench.policies.centring.centre_on_cloud`). Off: on the delicate suite it lowered
+    label replay from 23/31 to 13/24 successes on scene 1 (docs/neural_collapse.md)."""
+    max_com_distance_m: float = math.inf
+    """``ExecutionModel.max_com_distance_m`` of the masks (inf: none); set it as the dataset was made."""
+    max_closing_slope: float = 1.0
+    """``ExecutionModel.max_closing_slope`` of the masks (1: none); set it as the dataset was made."""
     graspnet_masks: bool = False
     """Mask with GraspNet's gripper and table rule (any gripper corner below the table collides) instead
     of :class:`~grasp_bench.simgraspnet.scenes.ExecutionModel`; the diagnostic of what the old labels taught."""
@@ -78,6 +84,8 @@ class LabelReplayConfig:
             "visible_radius_m": self.visible_radius_m > 0,
             "collision_voxel_m": 0.001 <= self.collision_voxel_m <= 0.02,
             "top_k": isinstance(self.top_k, int) and self.top_k >= 1,
+            "max_com_distance_m": self.max_com_distance_m > 0,
+            "max_closing_slope": 0 < self.max_closing_slope <= 1,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -118,7 +126,8 @@ class LabelReplayPolicy:
             return GraspSet.empty()
         seen = cKDTree(cloud)
         scene_pts = np.concatenate([transform_points(poses[i], self._surface_points(paths[i])) for i in sorted(poses)])
-        model = None if cfg.graspnet_masks else ExecutionModel()
+        model = None if cfg.graspnet_masks else ExecutionModel(max_com_distance_m=cfg.max_com_distance_m,
+                                                                 max_closing_slope=cfg.max_closing_slope)
         R_label = grasp_rotations().reshape(-1, 3, 3)
         va = R_label.shape[0]
         depths = np.asarray(DEPTHS_M)

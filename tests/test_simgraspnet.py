@@ -192,9 +192,14 @@ def test_execution_model_masks_tilted_closing_lines_and_grasps_far_from_the_cent
     R = np.stack([level, tilted, level, level])
     centres = np.array([[0.5, 0.0, 0.03], [0.5, 0.0, 0.03], [0.52, 0.0, 0.03], [0.5, 0.01, 0.03]])
     far = np.array([[0.0, 0.0, -1.0]])  # no scene points near the grasps
-    coll = scenes.grasp_collision(centres, R, np.full(4, 0.02), far, com_world=np.array([0.5, 0.0, 0.03]))
+    strict = scenes.ExecutionModel(max_com_distance_m=0.015, max_closing_slope=0.1)
+    com = np.array([0.5, 0.0, 0.03])
+    coll = scenes.grasp_collision(centres, R, np.full(4, 0.02), far, strict, com_world=com)
     # level and through the centre of mass / tilted 18 deg / 20 mm from it along x / 10 mm along the line
     assert coll.any(axis=1).tolist() == [False, True, True, False]
+    # Both limits are off by default (they cost the label-replay ceiling more than they saved); at 1 cm
+    # depth nothing else masks these grasps (at 4 cm the tilted one reaches the table).
+    assert not scenes.grasp_collision(centres, R, np.full(4, 0.02), far, com_world=com)[:, 0].any()
 
 
 def test_execution_model_keeps_grasps_the_executor_lifts_clear_of_the_table():

@@ -99,16 +99,17 @@ class ExecutionModel:
     end on a whole centimetre (0.06 + 0.0152 + 0.0548 = 0.13 m), as the binned test needs."""
     palm: bool = True
     """Also test the Franka Hand's palm box (FRANKA_HAND) against the scene."""
-    max_com_distance_m: float = 0.015
-    """Largest distance from the object's centre of mass to the closing line, metres. Force closure
-    ignores gravity; in the simulation two pads on a light round object resist little torque about the
-    closing line, so a lying pen grasped 55 mm from its middle pivots out during the lift (and held
-    27 mm from it drops during the hold) while the same grasp at its middle lifts it."""
-    max_closing_slope: float = 0.1
-    """Largest sine of the closing axis' angle to the table. The pads are flat: on a round object lying on
-    the table they touch its widest section whatever line the label's point contacts were on, and a
-    tilted closing line puts one pad near the table and the other above the widest section, which
-    squeezes the object out (the oracle's ``max_closing_slope``, same value and reason)."""
+    max_com_distance_m: float = math.inf
+    """Largest distance from the object's centre of mass to the closing line, metres (inf: no limit).
+    Force closure ignores gravity; two pads on a light round object resist little torque about the
+    closing line: the top label grasp of delicate scene 4 (seed 3) closed 55 mm from a pen's middle and
+    slipped, moved halfway it dropped during the hold, at the middle it lifted. Over the suite, though,
+    15 mm cost more grasps than it saved (label replay, scenes 0-2: 64 % with it and a 0.1 slope limit,
+    70.5 % without; docs/neural_collapse.md), so it is off by default."""
+    max_closing_slope: float = 1.0
+    """Largest sine of the closing axis' angle to the table (1: no limit). The oracle keeps 0.1 (flat pads
+    on a lying round object, a tilted line squeezes it out); for the labels it is off by default for the
+    reason above."""
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,7 @@ Per call, as the papers' test scripts run (research/grasp_models.md §1, §13):
 3. voxelisation at 5 mm (``backbone.voxelize``), constant features of 1 (or FineGrasp's [xyz, normal]);
 4. forward, decode to GraspNet-1B rows (camera frame), optional ModelFreeCollisionDetector filtering
    (off by default, as in the shipped test commands), sort by score;
-5. ``centre``: each kept grasp moved to the middle of the object points between its jaws
-   (:mod:`grasp_bench.policies.centring` says why).
+5. optionally (``centre``), each kept grasp moved to the middle of the object points between its jaws.
 
 Deterministic for a seed: the sample is the only random choice, spconv runs single-threaded, and the
 remaining torch work runs on ``num_threads`` threads (default 1: on two shared cores the per-op thread
@@ -73,10 +72,10 @@ class NeuralConfig:
     """Approach-shift box length of the collision test, metres."""
     max_grasps: int = 0
     """Return at most this many grasps, best first (0 = all 1024 seeds)."""
-    centre: bool = True
+    centre: bool = False
     """Move each grasp along its closing axis to the middle of the object points between its jaws
-    (:func:`~grasp_bench.policies.centring.centre_on_cloud`; ours, not the papers'): GraspNet grasps are
-    centred on a surface point, and a Franka Hand closing from there pushes light round objects away."""
+    (:func:`~grasp_bench.policies.centring.centre_on_cloud`; ours, not the papers'). Off by default: it
+    lowered the label-replay ceiling on the delicate suite (docs/neural_collapse.md)."""
     num_threads: int = 1
     """torch threads for the dense heads (the sparse backbone always runs on 1)."""
     seed: int | None = None
