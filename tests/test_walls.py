@@ -98,7 +98,7 @@ def test_design_walls_hold(source, forbidden):
 
 _TALKS_TO_THE_USER = {"print", "input", "exit", "quit"}
 """Builtins only a command line may call: the library raises and logs (STYLE.md 12)."""
-_PRINTS_PENDING = {"grasp_bench.simgraspnet.cli": "dataset/train subcommands, still to move into grasp_bench.cli"}
+_PRINTS_PENDING: dict[str, str] = {}
 """Modules known to print, each with why it is not fixed yet; the test fails once one is clean, so the list shrinks."""
 
 

@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_show)
     from grasp_bench.cli.compare import add_compare_parser
     add_compare_parser(sub)
-    from grasp_bench.simgraspnet.cli import add_dataset_parser, add_train_parser
+    from grasp_bench.cli.simgraspnet import add_dataset_parser, add_train_parser
     add_dataset_parser(sub)
     add_train_parser(sub)
     return parser

@@ -1,4 +1,4 @@
-"""`grasp-bench dataset make` and `grasp-bench train` (hooked into cli.build_parser)."""
+"""`grasp-bench dataset make` and `grasp-bench train` (hooked into the CLI's build_parser)."""
 
 from __future__ import annotations
 
