@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 
-import grasp_bench
-
-PACKAGE = Path(grasp_bench.__file__).resolve().parent
-REPO = PACKAGE.parent
-# policies/ installs as grasp_bench.policies (pyproject's package-dir); read it where it lies.
+# The source tree, not the installed copy: CI installs a wheel, whose grasp_bench/ also holds the
+# mapped policies/ and data folders. policies/ installs as grasp_bench.policies (pyproject's
+# package-dir); read it where it lies.
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = REPO / "grasp_bench"
 POLICIES = REPO / "policies"
 SIMULATORS = {"pybullet", "pybullet_utils", "sapien"}
 """Top-level modules that are a physics simulator. (``pybullet_data``, a folder of URDFs and meshes,
