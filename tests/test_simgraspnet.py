@@ -375,3 +375,18 @@ def test_two_process_training_steps_resumes_and_refuses_another_process_count(ti
     assert load_model(ckpt).family == "gsnet"
     with pytest.raises(ConfigError, match="--processes 2"):
         train(tiny_dataset, ckpt, cfg, resume=True)
+
+
+def test_label_view_sampling_and_balanced_score_train(tiny_dataset, tmp_path):
+    """The two training options of the sparse-label experiment run and log finite losses; an unknown
+    view-sampling mode is a clear error."""
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    with pytest.raises(ConfigError, match="view-sampling"):
+        TrainConfig(view_sampling="sometimes")
+    ckpt = tmp_path / "gsnet_label_views.tar"
+    cfg = TrainConfig(model="gsnet", steps=2, batch_size=1, num_points=1500, num_seeds=32,
+                      view_sampling="label", balanced_score=True)
+    summary = train(tiny_dataset, ckpt, cfg)
+    rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
+    assert summary["total_steps"] == 2 and all(np.isfinite(r["score"]) for r in rows)

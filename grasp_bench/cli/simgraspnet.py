@@ -55,6 +55,7 @@ def _cmd_train(args) -> int:
         model=args.model, epochs=args.epochs, steps=args.steps, batch_size=args.batch_size, lr=args.lr, graspness=args.graspness,
         num_points=args.num_points, num_seeds=args.num_seeds, seed=args.seed, schedule=args.schedule,
         device=args.device if args.device != "auto" else ("cuda" if _cuda() else "cpu"),
+        view_sampling=args.view_sampling, balanced_score=args.balanced_score,
     )
     summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps,
                     max_minutes=args.max_minutes, processes=args.processes)
@@ -86,6 +87,10 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--num-points", type=int, default=20000, help="points per view (a few thousand on CPU)")
     p.add_argument("--num-seeds", type=int, default=1024, help="seeds per view (fewer on CPU)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--view-sampling", choices=("predicted", "label"), default="predicted",
+                   help="view the grasp heads train on: the network's (papers) or drawn from the label views")
+    p.add_argument("--balanced-score", action="store_true",
+                   help="GSNet: weight label-grasp and empty cells equally in the score loss")
     p.add_argument("--processes", type=int, default=1,
                    help="CPU processes training one model data-parallel (torch.distributed, gloo); e.g. 2 on 2 cores")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")

@@ -90,6 +90,14 @@ class TrainConfig:
     """Seed of point sampling, view sampling and the initial weights."""
     device: str = "cpu"
     """torch device."""
+    view_sampling: str = "predicted"
+    """Which view a seed's grasp heads train on: ``predicted`` (GSNet/ECO: drawn from the network's own
+    min-max-normalised view scores) or ``label`` (a seed with any labelled view draws it from its label
+    view graspness). Our execution-model masks leave about 0.2 % of label grasps, so predicted views are
+    nearly always empty and the grasp heads see almost only "no grasp" targets."""
+    balanced_score: bool = False
+    """GSNet: average the score loss over label-grasp cells and empty cells separately, then weight the
+    two equally (the paper's loss is one mean over all cells, dominated by empty ones here)."""
 
     def __post_init__(self) -> None:
         if self.model not in PAPER_SCHEDULES:
@@ -101,6 +109,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "num_points", "num_seeds"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"TrainConfig.{name} must be >= 1")
+        if self.view_sampling not in ("predicted", "label"):
+            raise ConfigError(f"--view-sampling must be predicted or label, got {self.view_sampling!r}")
         if self.steps is not None and int(self.steps) < 1:
             raise ConfigError(f"TrainConfig.steps must be >= 1 (or None for --epochs), got {self.steps!r}")
 
@@ -308,7 +318,17 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
     vs = (vs - vs.min(dim=1, keepdim=True).values) / (vs.max(dim=1, keepdim=True).values - vs.min(dim=1, keepdim=True).values + 1e-8)
     # The generator lives on the CPU (its state is saved for --resume), so the draw happens there.
     view_idx = torch.multinomial((vs + 1e-8).cpu(), 1, generator=generator).squeeze(1).to(dev)
-    labels = _seed_labels(sample, seed_xyz.detach().cpu().double().numpy(), view_idx.cpu().numpy())
+    seed_np = seed_xyz.detach().cpu().double().numpy()
+    labels = _seed_labels(sample, seed_np, view_idx.cpu().numpy())
+    if config.view_sampling == "label":
+        lv = torch.from_numpy(labels["view"])
+        has = (lv.max(dim=1).values > 0) & torch.from_numpy(labels["valid"])
+        if has.any():
+            drawn = torch.multinomial(lv[has], 1, generator=generator).squeeze(1)
+            view_idx = view_idx.cpu().clone()
+            view_idx[has] = drawn
+            view_idx = view_idx.to(dev)
+            labels = _seed_labels(sample, seed_np, view_idx.cpu().numpy())
     losses["view"] = F.smooth_l1_loss(view_score[0].T, torch.from_numpy(labels["view"]).to(dev))
     template = model.template_views.to(dev)
     vp_rot = viewpoint_to_matrix(-template[view_idx], torch.zeros(len(view_idx), device=dev))
@@ -324,7 +344,10 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
             score[pos] = torch.log(u_max / mu[pos]) / (torch.log(u_max / u_min) + 1e-6)
         pred_s = head["score"].permute(2, 0, 1)  # M x A x D
         pred_w = head["width"].permute(2, 0, 1)
-        losses["score"] = F.smooth_l1_loss(pred_s, score)
+        if config.balanced_score and pos.any() and (~pos).any():
+            losses["score"] = 0.5 * (F.smooth_l1_loss(pred_s[pos], score[pos]) + F.smooth_l1_loss(pred_s[~pos], score[~pos]))
+        else:
+            losses["score"] = F.smooth_l1_loss(pred_s, score)
         wm = score > 0
         losses["width"] = F.smooth_l1_loss(pred_w[wm], width[wm] * 10) if wm.any() else pred_w.sum() * 0
         weights = {"objectness": 1, "graspness": 10, "view": 100, "score": 15, "width": 10}
