@@ -117,3 +117,15 @@ def test_checkpoint_info_rejects_a_file_that_would_not_load(tmp_path, capsys):
     bad.write_bytes(b"not a checkpoint at all")
     assert main(["checkpoint", "info", str(bad)]) == 1
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_the_cli_pins_torch_threads_unless_told_otherwise(monkeypatch):
+    """Every command runs torch single-threaded by default (OMP/MKL), and keeps a user's own setting."""
+    import os
+
+    from grasp_bench.cli import main
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "2")
+    assert main(["list"]) == 0
+    assert os.environ["OMP_NUM_THREADS"] == "1" and os.environ["MKL_NUM_THREADS"] == "2"

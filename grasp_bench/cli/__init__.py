@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -194,6 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Pin torch's intra-op threads (IK and the networks) before anything imports torch: unpinned, a busy
+    # 2-core machine ran `evaluate` 2-3x slower with identical rows. An explicit setting is kept.
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "seeds", None) is not None and args.command == "evaluate":
