@@ -129,3 +129,17 @@ def test_the_cli_pins_torch_threads_unless_told_otherwise(monkeypatch):
     monkeypatch.setenv("MKL_NUM_THREADS", "2")
     assert main(["list"]) == 0
     assert os.environ["OMP_NUM_THREADS"] == "1" and os.environ["MKL_NUM_THREADS"] == "2"
+
+
+def test_scene_refuses_a_negative_seed_as_a_usage_error(tmp_path, capsys):
+    """`scene --seed -5` is a one-line usage error (exit 2) that writes nothing, not a Gymnasium traceback."""
+    import pytest
+
+    from grasp_bench.cli import main
+
+    out = tmp_path / "scene"
+    with pytest.raises(SystemExit) as exc:
+        main(["scene", "--suite", "delicate", "--seed", "-5", "--out", str(out)])
+    assert exc.value.code == 2
+    assert "--seed must be an int >= 0" in capsys.readouterr().err
+    assert not out.exists()

@@ -30,6 +30,17 @@ def _policy_args(pairs: list[str]) -> dict[str, str]:
 
 
 # -- commands --------------------------------------------------------------------------------------
+def _seed_value(text: str) -> int:
+    """An evaluation seed from the command line: an int >= 0 (Gymnasium refuses negative seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed must be an int >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed must be an int >= 0, got {value}; seeds start at 0")
+    return value
+
+
 def cmd_scene(args) -> int:
     from grasp_bench.scene.preview import write_scene_files
 
@@ -142,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     defaults = flatten(BenchConfig())
     p.add_argument("--suite", help=f"a fixed suite (default: {defaults['scene.suite']})")
     p.add_argument("--scene", type=int, default=0, help="scene index in the suite (0-based)")
-    p.add_argument("--seed", type=int, default=0, help="evaluation seed (0 = the canonical layout)")
+    p.add_argument("--seed", type=_seed_value, default=0, help="evaluation seed, an int >= 0 (0 = the canonical layout)")
     p.add_argument("--noise", help=f"sensor noise tier: ideal, fast (default: {defaults['sensor.noise']})")
     p.add_argument("--camera", help=f"d435_848x480 or graspnet_1280x720 (default: {defaults['sensor.camera']})")
     p.add_argument("--out", required=True, help="output folder")
