@@ -28,11 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from grasp_bench.errors import ConfigError, PolicyError
+from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
+from grasp_bench.policies.privileged import object_poses_and_meshes
 
 __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
 
@@ -138,8 +139,8 @@ class LabelReplayPolicy:
             lab, best_all, graspness_all = self._object_labels(paths[i])
             T = poses[i]
             pts_w = transform_points(T, lab.points.astype(np.float64))
-            d, _ = seen.query(pts_w, k=1, distance_upper_bound=cfg.visible_radius_m)
-            vis = np.flatnonzero(np.isfinite(d))
+            dist, _ = seen.query(pts_w, k=1, distance_upper_bound=cfg.visible_radius_m)
+            vis = np.flatnonzero(np.isfinite(dist))
             if len(vis) == 0:
                 continue
             best = best_all[vis]
@@ -191,20 +192,10 @@ class LabelReplayPolicy:
         return world.transformed(np.linalg.inv(T_wc))
 
     # ------------------------------------------------------------------------------------------
-    def _ground_truth(self, privileged: dict) -> tuple[dict, dict]:
-        for key in ("object_poses", "object_meshes"):
-            if key not in privileged:
-                raise PolicyError(
-                    f"the labels policy needs observation.privileged[{key!r}] (object_poses: {{scene index: 4x4 "
-                    "T_world_object}, object_meshes: {scene index: OBJ path}); run it through an env that "
-                    "fills privileged state for policies with requires_privileged = True"
-                )
-        poses = {int(i): np.asarray(T, dtype=np.float64) for i, T in privileged["object_poses"].items()}
-        paths = {int(i): str(p) for i, p in privileged["object_meshes"].items()}
-        missing = sorted(set(poses) - set(paths))
-        if missing:
-            raise PolicyError(f"privileged['object_meshes'] lacks the objects {missing} that object_poses lists")
-        return poses, paths
+    @staticmethod
+    def _ground_truth(privileged: dict) -> tuple[dict, dict]:
+        poses, paths = object_poses_and_meshes(privileged, "the labels policy")
+        return {int(i): T for i, T in poses.items()}, {int(i): str(p) for i, p in paths.items()}
 
     def _object_labels(self, mesh_path: str):
         """(labels, best pre-collision score per point and view x angle, point graspness), cached per mesh:

@@ -28,6 +28,7 @@ from grasp_bench.errors import ConfigError, PolicyError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import FRANKA_HAND, GripperCollisionChecker, lowest_gripper_z
+from grasp_bench.policies.privileged import object_poses_and_meshes
 from grasp_bench.policies.pair_grasps import diverse_top_k, grasps_from_contact_pairs, tilt_angles
 
 __all__ = ["OracleConfig", "OraclePolicy"]
@@ -231,22 +232,10 @@ class OraclePolicy:
 
     # ------------------------------------------------------------------------------------------
     def _world_meshes(self, privileged: dict) -> list[_WorldMesh]:
-        for key in ("object_poses", "object_meshes"):
-            if key not in privileged:
-                raise PolicyError(
-                    f"the oracle needs observation.privileged[{key!r}] (object_poses: {{scene index: 4x4 "
-                    "T_world_object}, object_meshes: {scene index: OBJ path}); run it through an env that "
-                    "fills privileged state for policies with requires_privileged = True"
-                )
-        poses, paths = privileged["object_poses"], privileged["object_meshes"]
-        missing = sorted(set(poses) - set(paths), key=str)
-        if missing:
-            raise PolicyError(f"privileged['object_meshes'] lacks the objects {missing} that object_poses lists")
+        poses, paths = object_poses_and_meshes(privileged, "the oracle")
         out = []
         for index in sorted(poses, key=lambda k: (str(type(k)), k)):
-            T = np.asarray(poses[index], dtype=np.float64)
-            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-                raise PolicyError(f"privileged['object_poses'][{index!r}] is not a finite 4 x 4 pose")
+            T = poses[index]
             v, f, com, oriented = self._load(paths[index])
             vw = v @ T[:3, :3].T + T[:3, 3]
             tri = vw[f]

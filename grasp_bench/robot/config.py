@@ -7,6 +7,10 @@ from dataclasses import dataclass
 from grasp_bench.errors import ConfigError
 
 MODES = ("arm", "floating")
+MIN_CLEARANCE_RISE = 0.2
+"""Smallest downward component of a grasp's unit approach for the table-clearance shift: flatter approaches
+would need a long shift back to lift the fingertips and are dropped instead (GraspFilter; the SimGraspNet
+labels' ExecutionModel)."""
 
 
 @dataclass(frozen=True)

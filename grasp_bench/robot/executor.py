@@ -22,7 +22,7 @@ import numpy as np
 from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import AttemptResult, Outcome
 from grasp_bench.pointcloud import FRANKA_HAND, GripperGeometry
-from grasp_bench.robot.config import MODES, ExecutorConfig
+from grasp_bench.robot.config import MIN_CLEARANCE_RISE, MODES, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics
 from grasp_bench.sim.backend import Arm, FloatingHand, Robot, World
 
@@ -106,7 +106,7 @@ class GraspFilter:
         rise_per_m = -approach[:, 2]  # moving back along the approach raises the hand by this per metre
         with np.errstate(divide="ignore", invalid="ignore"):
             shift = np.where(deficit > 0, deficit / rise_per_m, 0.0)
-        ok = (deficit == 0) | ((rise_per_m > 0.2) & (shift <= cfg.max_clearance_shift_m))
+        ok = (deficit == 0) | ((rise_per_m > MIN_CLEARANCE_RISE) & (shift <= cfg.max_clearance_shift_m))
         T_tcp[:, :3, 3] -= np.where(ok, shift, 0.0)[:, None] * approach
         T_pre = T_tcp.copy()
         T_pre[:, :3, 3] -= cfg.pregrasp_distance_m * approach

@@ -40,7 +40,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.robot.config import ExecutorConfig
+from grasp_bench.robot.config import MIN_CLEARANCE_RISE, ExecutorConfig
 from grasp_bench.pointcloud import FRANKA_HAND, GRASPNET_GRIPPER, GripperGeometry, WorkspaceBox, depth_to_points, transform_points
 from grasp_bench.simgraspnet.labels import (
     DEPTHS_M, NUM_ANGLES, LabelConfig, ObjectLabels, collision_points, grasp_rotations,
@@ -84,7 +84,7 @@ class ExecutionModel:
     """Lowest pad corner above the table after the shift, metres (ExecutorConfig.table_clearance_m)."""
     max_shift_m: float = _EXECUTOR.max_clearance_shift_m
     """Largest shift back along the approach, metres (ExecutorConfig.max_clearance_shift_m)."""
-    min_rise: float = 0.2
+    min_rise: float = MIN_CLEARANCE_RISE
     """Smallest downward component of the unit approach for a shift to be allowed (GraspFilter)."""
     min_reach_m: float = 0.0
     """After the shift the fingertips must still reach this far past the label point along the approach."""
@@ -511,7 +511,7 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
         for i in todo:
             make_scene(out, i, config, label_dir, progress=progress)
     elif todo:
-        object_set = load_object_set(config.object_set)
+        object_set = load_object_set(scene_spec(config, todo[0]).object_set)  # a suite names its own set
         names = sorted({n for i in todo for n in scene_spec(config, i).objects})
         label_args = [(object_set.get(n).visual_mesh, label_dir, config.labels, n) for n in names]
         # spawn: workers must not inherit a parent's simulator or torch thread pools.
