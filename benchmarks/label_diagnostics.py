@@ -7,6 +7,9 @@
    and with ``train.view_matching``.
 2. Mask survival: on delicate scene 0, seed 0 (the first benchmark frame), the positive label grasps
    (0 < mu <= 0.8) of each object that GraspNet's masks and our ExecutionModel keep.
+3. What a working grasp head looks like: the label-replay policy's 50 best grasps on the five seed-0
+   frames, as distinct approach views (of the 300 templates) and distinct widths (1 mm bins). The
+   collapse thresholds (``simgraspnet.score.COLLAPSE_THRESHOLDS``) are set from these.
 
 Writes results/label_diagnostics.json. Labels are read from (or computed into) ``--label-dir``.
 """
@@ -69,6 +72,32 @@ def mask_survival(label_dir: Path) -> dict:
     return {"frame": "delicate scene 0, seed 0", "objects": out}
 
 
+def label_replay_spread(label_dir: Path) -> dict:
+    import gymnasium as gym
+
+    import grasp_bench  # noqa: F401  (registers the envs)
+    from grasp_bench.observation import Observation
+    from grasp_bench.policies.neural.ops import grasp_views
+    from grasp_bench.policies.registry import make_policy
+
+    views = grasp_views(300).astype(np.float64)
+    policy = make_policy("labels", {"label_dir": str(label_dir)})
+    out = {}
+    for scene in range(5):
+        env = gym.make("ClutterClear-Delicate-v0", privileged=True)
+        try:
+            obs, info = env.reset(seed=0, options={"scene": scene})
+            grasps = policy.plan(Observation.from_gym(obs, info["privileged"]))
+        finally:
+            env.close()
+        top = grasps[np.arange(min(50, len(grasps)))]
+        out[f"delicate-{scene}"] = {
+            "top50_views": int(len(np.unique(np.argmax(-top.rotations[:, :, 0] @ views.T, axis=1)))),
+            "top50_widths": int(len(np.unique(np.round(top.widths * 1000)))),
+        }
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--label-dir", default=str(Path.home() / ".cache" / "grasp-bench" / "labels"))
@@ -76,7 +105,8 @@ def main() -> None:
     ap.add_argument("--out", default="results/label_diagnostics.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    results = {"angle_targets": angle_errors(args.poses), "mask_survival": mask_survival(Path(args.label_dir))}
+    results = {"angle_targets": angle_errors(args.poses), "mask_survival": mask_survival(Path(args.label_dir)),
+               "label_replay_top50": label_replay_spread(Path(args.label_dir))}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))

@@ -47,9 +47,10 @@ from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 
 # A checkpoint whose grasp heads fall below these on held-out views has collapsed (research/
 # neural_collapse.md: the old heads gave 1-2 views, ~1e-4 score spread, 1-4 widths). Set from the
-# label-replay policy on the delicate suite's seed-0 frames: its 50 best grasps span 11-16 of the 300
-# approach views, so a head with fewer than half of the least of those has lost the view; widths and
-# scores of a working head vary with the object (label widths: dozens of 1 mm bins per frame).
+# label-replay policy on the delicate suite's seed-0 frames: its 50 best grasps span 11-19 of the 300
+# approach views (benchmarks/label_diagnostics.py), so a head with fewer than half of the least of those
+# has lost the view. Widths and scores of a working head vary with the object: over all its grasps, the
+# first overfit GSNet (results/overfit_gsnet/) gave 22.6 distinct 1 mm widths per view.
 COLLAPSE_THRESHOLDS = {"top50_views": 6.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0}
 
 
