@@ -72,10 +72,16 @@ class ProtocolConfig:
 
     max_attempts: int | None = None
     """Attempt cap per episode; None: two per object plus two."""
+    plan_timeout_s: float = 60.0
+    """Seconds one policy call (build, reset or plan) may take before it is stopped and the attempt
+    recorded as ``policy_timeout``; generous, since a neural policy's first call on CPU takes seconds."""
 
     def __post_init__(self) -> None:
         if self.max_attempts is not None and (isinstance(self.max_attempts, bool) or self.max_attempts < 1):
             raise ConfigError(f"protocol.max_attempts must be a positive int or None, got {self.max_attempts!r}")
+        if isinstance(self.plan_timeout_s, bool) or not (math.isfinite(self.plan_timeout_s) and self.plan_timeout_s > 0):
+            raise ConfigError(f"protocol.plan_timeout_s must be a positive, finite number of seconds, "
+                              f"got {self.plan_timeout_s!r}")
 
 
 @dataclass(frozen=True)

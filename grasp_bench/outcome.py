@@ -14,6 +14,8 @@ class Outcome(str, enum.Enum):
     """The policy returned an empty GraspSet."""
     POLICY_ERROR = "policy_error"
     """The policy raised or returned a malformed / non-finite GraspSet."""
+    POLICY_TIMEOUT = "policy_timeout"
+    """The policy's call ran past the plan time limit (``protocol.plan_timeout_s``) and was stopped."""
     UNREACHABLE = "none_reachable"
     """No proposed grasp passed the table-clearance and FR3 reachability filters."""
     COLLISION = "collision_on_approach"

@@ -221,7 +221,7 @@ KILLER = """
         def plan(self, observation):
             self.calls += 1
             if str(self.calls) == os.environ.get("KILL_AT_PLAN"):
-                os.kill(os.getpid(), signal.SIGKILL)
+                os.kill(os.getppid(), signal.SIGKILL)  # the policy runs in a worker: kill the evaluate process
             return GraspSet.empty()
 """
 
@@ -316,16 +316,107 @@ def test_policy_faults_are_failed_attempts_and_the_run_goes_on(where, fault, det
     assert summary["metrics"]["episodes"] == 2
 
 
-def test_ctrl_c_in_a_policy_still_stops_the_run_and_keeps_its_rows(tmp_path, monkeypatch, capsys):
-    calls = []
+def _installed_policy(tmp_path, monkeypatch, source, class_name="Plugged"):
+    """``source`` installed as the policy ``plugged`` (seen by the worker process, which gets sys.path)."""
+    root = tmp_path / "plugin"
+    root.mkdir()
+    package = f"plugged_{tmp_path.name.replace('-', '_')}"
+    write_plugin_distribution(root, package, "plugged", class_name, source)
+    monkeypatch.syspath_prepend(str(root))
+    return "plugged"
 
-    def second_plan_interrupts():
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
 
-    monkeypatch.setattr("grasp_bench.policies.registry.make_policy",
-                        lambda name, options, checkpoint=None: _Fault("plan", second_plan_interrupts))
-    assert _evaluate(tmp_path / "run", "--scenes", "0", "1") == 130
+SLEEPER = """
+    import os, time
+    from grasp_bench.grasp import GraspSet
+    class Plugged:
+        name = "plugged"
+        requires_privileged = False
+        def reset(self, seed):
+            pass
+        def plan(self, observation):
+            if os.environ.get("PLUGGED_FAULT") == "interrupt":  # the user's Ctrl-C reaches the evaluate process
+                import signal
+                os.kill(os.getppid(), signal.SIGINT)
+            if os.environ.get("PLUGGED_FAULT") == "die":
+                os._exit(7)
+            time.sleep(float(os.environ.get("PLUGGED_SLEEP", "0")))
+            return GraspSet.empty()
+"""
+
+
+def _evaluate_plugged(out, *extra):
+    return main(["evaluate", "--policy", "plugged", "--seeds", "0", *FAST, "--scenes", "0", "1", *extra,
+                 "--out", str(out)])
+
+
+def test_ctrl_c_stops_the_run_and_keeps_its_rows(tmp_path, monkeypatch, capsys):
+    _installed_policy(tmp_path, monkeypatch, SLEEPER)
+    monkeypatch.setenv("PLUGGED_FAULT", "interrupt")
+    monkeypatch.setenv("PLUGGED_SLEEP", "30")
+    assert _evaluate_plugged(tmp_path / "run") == 130
     assert "rerun with --resume" in _one_error_line(capsys)
-    assert [r["kind"] for r in read_rows(tmp_path / "run" / EPISODES_FILE)] == ["attempt"]
+    assert not (tmp_path / "run").exists()  # interrupted in the first plan: nothing was written
+
+
+def test_a_plan_past_the_time_limit_is_a_policy_timeout_and_the_run_goes_on(tmp_path, monkeypatch, capsys):
+    _installed_policy(tmp_path, monkeypatch, SLEEPER)
+    monkeypatch.setenv("PLUGGED_SLEEP", "60")
+    assert _evaluate_plugged(tmp_path / "run", "--plan-timeout", "1") == 0
+    rows = read_rows(tmp_path / "run" / EPISODES_FILE)
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert [r["outcome"] for r in attempts] == ["policy_timeout"] * 4
+    assert all(r["timing"]["plan_s"] < 10 for r in attempts) and "1 s limit" in attempts[0]["detail"]
+    summary = json.loads((tmp_path / "run" / SUMMARY_JSON).read_text())
+    assert summary["metrics"]["outcomes"] == {"policy_timeout": 4}
+    assert summary["config"]["bench"]["protocol"]["plan_timeout_s"] == 1.0
+    capsys.readouterr()
+    assert main(["show", str(tmp_path / "run")]) == 0
+    assert "| policy_timeout | 4 |" in capsys.readouterr().out
+
+
+def test_a_policy_process_that_dies_fails_its_attempt_and_the_run_goes_on(tmp_path, monkeypatch):
+    _installed_policy(tmp_path, monkeypatch, SLEEPER)
+    monkeypatch.setenv("PLUGGED_FAULT", "die")
+    assert _evaluate_plugged(tmp_path / "run") == 0
+    attempts = [r for r in read_rows(tmp_path / "run" / EPISODES_FILE) if r["kind"] == "attempt"]
+    assert {r["outcome"] for r in attempts} == {"policy_error"} and len(attempts) == 4
+    assert "exit code 7" in attempts[0]["detail"]
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "soon"])
+def test_a_bad_plan_timeout_is_one_line(value, tmp_path, capsys):
+    assert _evaluate(tmp_path / "run", "--scenes", "0", "--plan-timeout", value) == 1
+    assert "plan_timeout_s" in _one_error_line(capsys)
+    assert not (tmp_path / "run").exists()
+
+
+BROKEN_CONSTRUCTOR = """
+    import os, sys
+    class Plugged:
+        name = "plugged"
+        requires_privileged = False
+        def __init__(self):
+            if os.environ["PLUGGED_FAULT"] == "exit":
+                sys.exit(3)
+            raise RuntimeError("no weights on this GPU")
+        def reset(self, seed):
+            pass
+        def plan(self, observation):
+            return None
+"""
+
+
+@pytest.mark.parametrize("fault, message", [("exit", "SystemExit: 3"), ("raise", "RuntimeError: no weights on this GPU")])
+def test_a_policy_constructor_fault_is_one_line_and_writes_nothing(fault, message, run_copy, tmp_path, monkeypatch,
+                                                                   capsys):
+    _installed_policy(tmp_path, monkeypatch, BROKEN_CONSTRUCTOR)
+    monkeypatch.setenv("PLUGGED_FAULT", fault)
+    assert _evaluate_plugged(tmp_path / "new") == 1
+    assert f"policy 'plugged' could not be built: {message}" in _one_error_line(capsys)
+    assert not (tmp_path / "new").exists()
+    before = _snapshot(run_copy)
+    assert _evaluate_plugged(run_copy, "--overwrite") == 1
+    capsys.readouterr()
+    assert _snapshot(run_copy) == before
+

@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from grasp_bench.cli.args import add_config_arguments, config_from_args, parse_seeds
+from grasp_bench.cli.args import add_config_arguments, add_run_arguments, config_from_args, parse_seeds
 from grasp_bench.config import BenchConfig, flatten
 from grasp_bench.errors import GraspBenchError
 
@@ -71,15 +71,16 @@ def cmd_list(args) -> int:
 def cmd_evaluate(args) -> int:
     from tqdm import tqdm
 
-    from grasp_bench.policies.registry import make_policy
     from grasp_bench.protocol.runner import RunConfig, render_markdown, run_suite
+    from grasp_bench.protocol.worker import PolicySpec
 
     options = _policy_args(args.policy_arg)
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     if checkpoint is not None and not checkpoint.is_file():
         raise GraspBenchError(f"checkpoint {checkpoint} does not exist")
     bench = config_from_args(args)  # settings are checked before a policy loads its weights
-    policy = make_policy(args.policy, options, checkpoint=checkpoint)
+    # built in a worker process by run_suite, which can then stop a plan() past --plan-timeout
+    policy = PolicySpec(args.policy, options, str(checkpoint) if checkpoint else None)
     config = RunConfig(
         policy=args.policy, seeds=args.seeds, scenes=tuple(args.scenes) if args.scenes is not None else None,
         policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench,
@@ -166,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", type=int, nargs="+", help="scene indices (default: all)")
     p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4")
     add_config_arguments(p)
+    add_run_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out (refused if its arguments differ)")
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out (the old files move to NAME.old once the new run starts)")

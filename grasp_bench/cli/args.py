@@ -14,6 +14,9 @@ from grasp_bench.errors import ConfigError
 # Older, shorter spellings kept so existing scripts and docs keep working.
 _FLAG_ALIASES = {"executor_mode": ("--executor",), "grip_force_n": ("--grip-force",)}
 
+# Settings with a flag of their own on `evaluate` only: they bound how a run proceeds, not what an env is.
+RUN_FLAGS = {"plan_timeout": "protocol.plan_timeout_s"}
+
 
 def parse_seeds(text: list[str]) -> tuple[int, ...]:
     """Seeds as "0 1 2", "0,1,2" or a range "0-4"; raises ArgumentTypeError on anything else."""
@@ -49,6 +52,14 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                         help="any setting of the config tree, e.g. executor.lift_height_m=0.15 (repeatable)")
 
 
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the flags of ``RUN_FLAGS`` (``--plan-timeout``), read by ``config_from_args`` like the others."""
+    defaults = flatten(BenchConfig())
+    for name, path in RUN_FLAGS.items():
+        parser.add_argument("--" + name.replace("_", "-"), dest=f"config_{name}", default=None, metavar="VALUE",
+                            help=f"{path} (default: {defaults[path]})")
+
+
 def config_from_args(args: argparse.Namespace) -> BenchConfig:
     """The BenchConfig that the flags of ``add_config_arguments`` describe (checked and typed)."""
     assignments: dict[str, str] = {}
@@ -57,8 +68,8 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
         if not sep or not key.strip():
             raise ConfigError(f"--set takes SECTION.FIELD=VALUE (e.g. executor.lift_height_m=0.15), got {pair!r}")
         assignments[key.strip()] = value.strip()
-    for name, path in SHORTHANDS.items():
-        value = getattr(args, f"config_{name}")
+    for name, path in {**SHORTHANDS, **RUN_FLAGS}.items():
+        value = getattr(args, f"config_{name}", None)
         if value is None:
             continue
         if path in assignments and assignments[path] != value:

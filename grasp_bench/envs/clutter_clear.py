@@ -37,11 +37,14 @@ def _action_space() -> gym.spaces.Box:
 @dataclass(frozen=True)
 class PolicyFailure:
     """An action that records a failed attempt without moving the robot: what the runner sends when a
-    policy raised, so the failure is counted with its reason and the episode goes on."""
+    policy raised or ran past its time limit, so the failure is counted with its reason and the episode
+    goes on."""
 
     reason: str
 
 
+    outcome: Outcome = Outcome.POLICY_ERROR
+    """POLICY_ERROR, or POLICY_TIMEOUT for a call stopped at the plan time limit."""
 class ClutterClearEnv(gym.Env):
     """A table of small objects, an FR3 with a Franka Hand, and a D435-like camera.
 
@@ -244,7 +247,7 @@ class ClutterClearEnv(gym.Env):
 
     def _attempt(self, action) -> AttemptResult:
         if isinstance(action, PolicyFailure):
-            return AttemptResult(Outcome.POLICY_ERROR, detail=action.reason)
+            return AttemptResult(action.outcome, detail=action.reason)
         try:
             grasps = action if isinstance(action, GraspSet) else GraspSet(np.asarray(action, dtype=np.float64))
             grasps.validate()

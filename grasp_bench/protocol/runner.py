@@ -20,6 +20,7 @@ import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,10 @@ from grasp_bench.observation import Observation
 from grasp_bench.protocol.metrics import compute_metrics
 from grasp_bench.protocol.provenance import file_sha256, versions
 from grasp_bench.protocol.tables import outcome_table, results_table
+from grasp_bench.protocol.worker import PolicyFault, PolicySpec, PolicyTimeout, PolicyWorker
+
+if TYPE_CHECKING:
+    from grasp_bench.policies.base import Policy
 
 EPISODES_FILE = "episodes.jsonl"
 SUMMARY_JSON = "summary.json"
@@ -277,7 +282,7 @@ def _open_rows(out_dir: Path, config: RunConfig, scenes: list[int], resume: bool
 
 
 def run_suite(
-    policy,
+    policy: "Policy | PolicySpec",
     config: RunConfig,
     out_dir: Path,
     *,
@@ -286,6 +291,11 @@ def run_suite(
     on_attempt: Callable[[dict], None] | None = None,
 ) -> dict:
     """Evaluate ``policy`` on every (scene, seed) of ``config``; returns the summary dict.
+
+    ``policy`` is a :class:`~grasp_bench.protocol.worker.PolicySpec` (or any picklable zero-argument
+    callable returning a policy): it is built and run in a worker process, and a call past
+    ``config.bench.protocol.plan_timeout_s`` is stopped and recorded as ``policy_timeout``. A policy
+    object runs in this process, without a time limit (the in-process faults are still contained).
 
     ``resume`` keeps the finished episodes of an existing episodes.jsonl and runs the rest (refused
     when the folder holds a run with other settings, policy, checkpoint, seeds or scenes);
@@ -296,7 +306,13 @@ def run_suite(
     out_dir = Path(out_dir)
     scenes = _suite_scenes(config)
     writer, done = _open_rows(out_dir, config, scenes, resume, overwrite)
-    env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)))
+    if not hasattr(policy, "plan"):  # a spec: built in its worker, where a stuck call can be stopped
+        policy = PolicyWorker(policy, config.bench.protocol.plan_timeout_s, name=config.policy)
+    try:
+        env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)))
+    except BaseException:
+        _close_policy(policy)
+        raise
     try:
         for scene in scenes:
             for seed in config.seeds:
@@ -309,7 +325,13 @@ def run_suite(
     finally:
         writer.close()
         env.close()
+        _close_policy(policy)
     return write_summary(out_dir, config)
+
+
+def _close_policy(policy) -> None:
+    if isinstance(policy, PolicyWorker):
+        policy.close()
 
 
 POLICY_FAULTS = (Exception, SystemExit)
@@ -317,10 +339,16 @@ POLICY_FAULTS = (Exception, SystemExit)
 command-line habits). KeyboardInterrupt is the user's Ctrl-C and still stops the run (rows kept)."""
 
 
-def _policy_fault(exc: BaseException, during: str = "") -> tuple[object, str]:
-    """The action recording a policy's fault as a failed attempt, and its short traceback."""
+def _policy_fault(exc: BaseException, during: str = "") -> tuple[object, str | None]:
+    """The action recording a policy's fault (or time-out) as a failed attempt, and its short traceback
+    (the policy's own, when it ran in a worker)."""
     from grasp_bench.envs.clutter_clear import PolicyFailure
+    from grasp_bench.outcome import Outcome
 
+    if isinstance(exc, PolicyTimeout):
+        return PolicyFailure(str(exc)[:500], Outcome.POLICY_TIMEOUT), None  # the message names the call
+    if isinstance(exc, PolicyFault):
+        return PolicyFailure(f"{during}{exc.type_name}: {exc}".strip()[:500]), exc.remote_traceback
     return PolicyFailure(f"{during}{type(exc).__name__}: {exc}".strip()[:500]), traceback.format_exc(limit=3)
 
 
