@@ -420,3 +420,27 @@ def test_a_policy_constructor_fault_is_one_line_and_writes_nothing(fault, messag
     capsys.readouterr()
     assert _snapshot(run_copy) == before
 
+
+# -- a user's object set ----------------------------------------------------------------------------
+def _user_set(tmp_path, break_urdf):
+    from grasp_bench.paths import object_sets_dir
+
+    folder = tmp_path / "my_set"
+    shutil.copytree(object_sets_dir() / "delicate", folder, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
+    urdf = folder / "key.urdf"
+    urdf.write_text(break_urdf(urdf.read_text()))
+    return folder
+
+
+@pytest.mark.parametrize("break_urdf, message", [
+    (lambda text: text[: len(text) // 2], "key.urdf is not valid XML"),
+    (lambda text: text.replace("meshes/key_collision.obj", "meshes/gone.obj"), "key.urdf names mesh 'meshes/gone.obj'"),
+], ids=["truncated", "missing mesh"])
+def test_a_broken_urdf_in_a_user_object_set_is_one_line_naming_it(break_urdf, message, run_copy, tmp_path, capsys):
+    folder = _user_set(tmp_path, break_urdf)
+    before = _snapshot(run_copy)
+    assert _evaluate(run_copy, "--overwrite", "--suite", "pile", "--object-set", str(folder)) == 1
+    err = _one_error_line(capsys)
+    assert message in err and "fix" in err
+    assert _snapshot(run_copy) == before
+

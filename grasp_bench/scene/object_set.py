@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -294,9 +295,11 @@ def _parse_object(entry: Any, index: int, root: Path, where: Path) -> ObjectSpec
             f"{expected_class!r} (small < 0.04 m, medium < 0.07 m, large <= 0.10 m); fix one of the two"
         )
     visual = path("visual_mesh")
+    urdf = path("urdf")
+    _check_urdf(urdf, f"{where}: {label}")
     return ObjectSpec(
         name=name,
-        urdf=path("urdf"),
+        urdf=urdf,
         visual_mesh=visual,
         collision_mesh=path("collision_mesh") if "collision_mesh" in entry else visual,
         mass_kg=mass,
@@ -308,6 +311,25 @@ def _parse_object(entry: Any, index: int, root: Path, where: Path) -> ObjectSpec
         size_class=size_class,
         description=text("description"),
     )
+
+
+def _check_urdf(urdf: Path, label: str) -> None:
+    """What a physics backend needs of an object's URDF, checked here so a broken file is one error naming
+    it (PyBullet prints dozens of lines ending "Cannot load URDF file." without the name): XML with a
+    ``<robot>`` root, and every ``<mesh filename>`` it names present (relative to the URDF's folder)."""
+    try:
+        robot = ElementTree.parse(urdf).getroot()
+    except ElementTree.ParseError as exc:
+        raise ObjectSetError(f"{label} urdf {urdf} is not valid XML ({exc}); fix the file or regenerate it") from None
+    if robot.tag != "robot" or robot.find("link") is None:
+        raise ObjectSetError(f"{label} urdf {urdf} has no <robot> with a <link>; it is not a URDF (fix the file)")
+    for mesh in robot.iter("mesh"):
+        filename = mesh.get("filename", "")
+        if not filename or "://" in filename:  # package:// paths are the backend's to resolve
+            continue
+        if not (urdf.parent / filename).is_file():
+            raise ObjectSetError(f"{label} urdf {urdf} names mesh {filename!r}, not found at "
+                                 f"{(urdf.parent / filename).resolve()}; add the mesh or fix the filename")
 
 
 def _content_hash(manifest_bytes: bytes, root: Path, objects: list[ObjectSpec]) -> str:
