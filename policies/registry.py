@@ -197,7 +197,7 @@ def _convert(raw: Any, tp):
             raise ValueError(raw)
         return tuple(_convert(item, a) for item, a in zip(items, args))
     if not isinstance(raw, str):
-        if tp is float and isinstance(raw, (int, float)) and not isinstance(raw, bool):
+        if tp is float and isinstance(raw, (int, float)) and not isinstance(raw, bool) and math.isfinite(raw):
             return float(raw)
         if isinstance(tp, type) and isinstance(raw, tp) and not (tp is int and isinstance(raw, bool)):
             return raw
@@ -213,7 +213,7 @@ def _convert(raw: Any, tp):
         return int(text)
     if tp is float:
         value = float(text)
-        if math.isnan(value):
+        if not math.isfinite(value):  # nan and inf are no setting (issue 13: refused everywhere)
             raise ValueError(raw)
         return value
     if tp is str or tp is Any:

@@ -325,7 +325,7 @@ def test_wrong_files_raise_checkpoint_errors(models, tmp_path):
         load_model(tmp_path / "absent.tar")
     # Pickled code is refused (weights_only=True), not run.
     torch.save({"model_state_dict": {"a": torch.zeros(1)}, "args": argparse.Namespace(x=1)}, tmp_path / "code.tar")
-    with pytest.raises(CheckpointError, match="weights_only"):
+    with pytest.raises(CheckpointError, match="refuses to unpickle"):
         load_model(tmp_path / "code.tar")
     # A GSNet file where EconomicGrasp is wanted: the missing and unexpected keys are named.
     gsnet = save_checkpoint(models["gsnet"], tmp_path / "gsnet.tar")

@@ -4,8 +4,11 @@ finished results or leaves a folder that blocks the corrected command.
 Every run here uses the floating hand, the ideal sensor and at most two attempts per episode, so each
 finishes in seconds."""
 
+import argparse
 import json
 import os
+import random
+import re
 import shutil
 import signal
 import subprocess
@@ -67,6 +70,8 @@ BAD_ARGUMENTS = [
     (["--grip-force", "0"], "grip_force_n must be positive"),
     (["--grip-force", "-5"], "grip_force_n must be positive"),
     (["--grip-force", "nan"], "finite float"),
+    (["--grip-force", "inf"], "finite float"),
+    (["--policy", "antipodal", "--policy-arg", "friction_coef=inf"], "option friction_coef='inf'"),
     (["--suite", "pile", "--pile-size", "0"], "pile_size"),
     (["--suite", "pile", "--pile-size", "100"], "between 1 and 36"),
     (["--suite", "pile", "--object-set", "nowhere"], "no object set 'nowhere'"),
@@ -442,5 +447,48 @@ def test_a_broken_urdf_in_a_user_object_set_is_one_line_naming_it(break_urdf, me
     assert _evaluate(run_copy, "--overwrite", "--suite", "pile", "--object-set", str(folder)) == 1
     err = _one_error_line(capsys)
     assert message in err and "fix" in err
+    assert _snapshot(run_copy) == before
+
+
+# -- checkpoints ------------------------------------------------------------------------------------
+def _checkpoints(tmp_path):
+    import torch
+    from safetensors.torch import save_file
+
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    save_file({"backbone.w": torch.tensor([1.0, float("nan")]), "b": torch.ones(2)}, folder / "nan.safetensors")
+    save_file({"backbone.w": torch.tensor([float("inf")])}, folder / "inf.safetensors")
+    torch.save({"model_state_dict": {"a": torch.zeros(1)}, "args": argparse.Namespace(x=1)}, folder / "code.tar")
+    (folder / "damaged.tar").write_bytes(b"PK\x03\x04" + random.Random(0).randbytes(4096))
+    (folder / "run_folder").mkdir()
+    return folder
+
+
+CHECKPOINTS = [
+    ("nan.safetensors", "NaN or inf weights in 1 tensor(s) (first: backbone.w)"),
+    ("inf.safetensors", "NaN or inf weights"),
+    ("code.tar", "refuses to unpickle"),
+    ("damaged.tar", "is damaged"),
+    ("run_folder", "is a directory"),
+]
+
+
+@pytest.mark.parametrize("name, message", CHECKPOINTS, ids=[n for n, _ in CHECKPOINTS])
+def test_a_bad_checkpoint_is_refused_in_one_line(name, message, tmp_path, run_copy, capsys):
+    from grasp_bench.errors import CheckpointError
+    from grasp_bench.policies.neural.checkpoint import load_model
+
+    path = _checkpoints(tmp_path) / name
+    with pytest.raises(CheckpointError, match=re.escape(message)):
+        load_model(path)
+    assert main(["checkpoint", "info", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "loads:      no" in out and message in out and "weights_only=False" not in out and "Traceback" not in out
+    before = _snapshot(run_copy)
+    argv = ["evaluate", "--policy", "gsnet", "--checkpoint", str(path), *FAST, "--overwrite", "--out", str(run_copy)]
+    assert main(argv) == 1
+    err = _one_error_line(capsys)
+    assert message in err and "weights_only=False" not in err
     assert _snapshot(run_copy) == before
 

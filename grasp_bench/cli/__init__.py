@@ -76,8 +76,10 @@ def cmd_evaluate(args) -> int:
 
     options = _policy_args(args.policy_arg)
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
-    if checkpoint is not None and not checkpoint.is_file():
-        raise GraspBenchError(f"checkpoint {checkpoint} does not exist")
+    if checkpoint is not None:
+        from grasp_bench.policies.neural.checkpoint import check_checkpoint_path
+
+        check_checkpoint_path(checkpoint)
     bench = config_from_args(args)  # settings are checked before a policy loads its weights
     # built in a worker process by run_suite, which can then stop a plan() past --plan-timeout
     policy = PolicySpec(args.policy, options, str(checkpoint) if checkpoint else None)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import json
+import pickle
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,8 +92,7 @@ def _sniff(path: Path) -> str:
 def read_state_dict(path: Path | str) -> tuple[dict[str, torch.Tensor], str, dict]:
     """(state_dict with official keys, format, metadata such as ``epoch``). Raises CheckpointError."""
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist or is not a file")
+    check_checkpoint_path(path)
     fmt = _sniff(path)
     meta: dict = {}
     if fmt == "safetensors":
@@ -105,11 +105,15 @@ def read_state_dict(path: Path | str) -> tuple[dict[str, torch.Tensor], str, dic
     elif fmt.startswith("torch"):
         try:
             obj = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # weights_only refuses pickled code: say so rather than trust the file
+        except pickle.UnpicklingError:  # weights_only refused pickled code: never retry without it
             raise CheckpointError(
-                f"{path} is a torch file but not a plain weights file (read with weights_only=True, which "
-                f"refuses pickled code): {exc}"
-            ) from exc
+                f"{path} holds pickled objects beyond plain tensors, which grasp-bench refuses to unpickle "
+                "(it could run code); ask for a .safetensors export or a plain state_dict"
+            ) from None
+        except Exception as exc:  # noqa: BLE001 - a damaged archive fails in many ways (zip reader, [Errno 22])
+            raise CheckpointError(
+                f"{path} starts like a torch checkpoint but is damaged ({type(exc).__name__}); copy or download it again"
+            ) from None
         sd = obj
         if isinstance(obj, dict):
             for key in ("model_state_dict", "model_state", "state_dict"):
@@ -128,7 +132,27 @@ def read_state_dict(path: Path | str) -> tuple[dict[str, torch.Tensor], str, dic
         )
     if sd and all(k.startswith("module.") for k in sd):  # saved from DataParallel
         sd = {k[len("module."):]: v for k, v in sd.items()}
+    _check_finite(path, sd)
     return dict(sd), fmt, meta
+
+
+def check_checkpoint_path(path: Path) -> None:
+    """Raise CheckpointError unless ``path`` is a file (a folder and a missing path are told apart)."""
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is a directory; pass the checkpoint file in it "
+                              "(.safetensors, .tar or .pth)")
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+
+
+def _check_finite(path: Path, sd: dict) -> None:
+    """Non-finite weights make a model that silently proposes nothing: refuse them at the door."""
+    bad = sorted(k for k, v in sd.items() if v.is_floating_point() and not bool(torch.isfinite(v).all()))
+    if bad:
+        raise CheckpointError(
+            f"{path} has NaN or inf weights in {len(bad)} tensor(s) (first: {bad[0]}); the training run "
+            "diverged: use an earlier checkpoint"
+        )
 
 
 def detect_family(keys) -> str | None:
@@ -351,7 +375,7 @@ def checkpoint_info(path: Path | str) -> CheckpointReport:
     try:
         sd, fmt, meta = read_state_dict(path)
     except CheckpointError as exc:
-        fmt = _sniff(path) if path.is_file() else "missing"
+        fmt = _sniff(path) if path.is_file() else "directory" if path.is_dir() else "missing"
         return CheckpointReport(str(path), fmt, None, 0, 0, None, loads=False, error=str(exc))
     family = detect_family(sd)
     in_ch = _in_channels(sd) if "backbone.conv0p1s1.kernel" in sd else None
