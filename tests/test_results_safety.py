@@ -492,3 +492,21 @@ def test_a_bad_checkpoint_is_refused_in_one_line(name, message, tmp_path, run_co
     assert message in err and "weights_only=False" not in err
     assert _snapshot(run_copy) == before
 
+
+# -- show and scene ---------------------------------------------------------------------------------
+def test_show_of_a_file_names_the_file(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not results")
+    assert main(["show", str(notes)]) == 1
+    assert f"{notes} is a file, not a result folder" in _one_error_line(capsys)
+
+
+def test_show_of_a_result_file_shows_its_folder(finished, capsys):
+    assert main(["show", "--json", str(finished / SUMMARY_JSON)]) == 0
+    assert json.loads(capsys.readouterr().out)["random"] == json.loads((finished / SUMMARY_JSON).read_text())["metrics"]
+
+
+def test_a_failed_scene_leaves_no_folder(tmp_path, capsys):
+    assert main(["scene", "--scene", "99", "--out", str(tmp_path / "scene")]) == 1
+    assert "scenes 0..4" in _one_error_line(capsys)
+    assert not (tmp_path / "scene").exists()

@@ -435,8 +435,14 @@ def render_markdown(columns: Sequence[tuple[str, dict]]) -> str:
 def load_summary(path: Path) -> dict:
     """A result folder's summary, recomputed from its rows (so a crashed run can still be shown)."""
     path = Path(path)
-    folder = path.parent if path.is_file() else path
+    if path.is_file() and path.name not in RESULT_FILES:
+        raise ConfigError(f"{path} is a file, not a result folder; pass the folder that `grasp-bench evaluate "
+                          f"--out` wrote (it holds {EPISODES_FILE})")
+    folder = path.parent if path.is_file() else path  # a result file names its folder
     rows_path = folder / EPISODES_FILE
+    if not folder.exists():
+        raise ConfigError(f"{folder} does not exist; pass a folder written by `grasp-bench evaluate` "
+                          f"(it holds {EPISODES_FILE})")
     if not rows_path.exists():
         raise ConfigError(f"{folder} holds no {EPISODES_FILE}; point at a folder written by `grasp-bench evaluate`")
     rows = read_rows(rows_path)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp_bench.errors import ConfigError
+
 
 def depth_preview(depth: np.ndarray) -> np.ndarray:
     """H x W x 3 uint8 visualisation of a depth image: near = bright, no return = black."""
@@ -45,12 +47,14 @@ def write_scene_files(suite: str | None, scene: int, seed: int, noise: str | Non
     settings = resolve(suite=suite, noise=noise, camera=camera)
     noise, camera = settings.sensor.noise, settings.sensor.camera
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; pass a folder (it is created if missing)")
     env = gym.make("ClutterClear-Delicate-v0", config=settings.to_dict(), privileged=True)
     try:
         obs, info = env.reset(seed=seed, options={"scene": scene})
     finally:
         env.close()
+    out.mkdir(parents=True, exist_ok=True)  # only once the scene is built: a failure leaves no empty folder
     frame = Observation.from_gym(obs, info["privileged"])
     truth = frame.privileged
     segmentation = truth["segmentation"]
