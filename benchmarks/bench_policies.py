@@ -71,7 +71,9 @@ def main() -> None:
     import spconv
     import torch
 
-    from grasp_bench.pointcloud import WorkspaceBox, workspace_points
+    from dataclasses import replace
+
+    from grasp_bench.pointcloud import workspace_points
     from grasp_bench.policies.neural.backbone import voxelize
     from grasp_bench.policies.neural.policy import (
         EconomicGraspConfig,
@@ -83,7 +85,7 @@ def main() -> None:
     )
 
     obs = _observation()
-    crop_points = int(len(workspace_points(obs, WorkspaceBox(z_min_m=-0.02))))
+    crop_points = int(len(workspace_points(obs, replace(obs.workspace, z_min_m=-0.02))))
     policies = {
         "gsnet": (GSNetPolicy, GSNetConfig),
         "economicgrasp": (EconomicGraspPolicy, EconomicGraspConfig),

@@ -104,12 +104,12 @@ def main() -> None:
     import open3d
     import scipy
 
-    from grasp_bench.pointcloud import WorkspaceBox, workspace_points
+    from grasp_bench.pointcloud import workspace_points
     from grasp_bench.policies.registry import make_policy
 
     placed = _scene(args.seed)
     obs, tier = _observation(placed, args.seed)
-    n_points = int(len(workspace_points(obs, WorkspaceBox())))
+    n_points = int(len(workspace_points(obs, obs.workspace)))
     report = {
         "benchmark": "analytic policies, one plan() call",
         "frame": {"width": obs.intrinsics.width, "height": obs.intrinsics.height, "noise_tier": tier,

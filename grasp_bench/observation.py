@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from grasp_bench.workspace import Workspace
+
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
@@ -33,6 +35,8 @@ class Observation:
     intrinsics: the camera's pinhole model.
     T_world_camera: 4 x 4, maps camera-frame (OpenCV) points into the world frame (z up, table at z = 0).
     privileged: ground truth for oracle policies only (segmentation, object poses); empty for others.
+    workspace: the table region the scene's objects lie in (world frame); policies crop the cloud with it
+      rather than with constants of their own. Defaults to the benchmark's workspace.
     """
 
     depth: np.ndarray
@@ -40,10 +44,12 @@ class Observation:
     intrinsics: CameraIntrinsics
     T_world_camera: np.ndarray
     privileged: dict = field(default_factory=dict)
+    workspace: Workspace = field(default_factory=Workspace)
 
     @classmethod
     def from_gym(cls, obs: dict, privileged: dict | None = None) -> "Observation":
-        """The Observation of a ClutterClear Gym observation dict (depth, rgb, K, T_world_camera);
+        """The Observation of a ClutterClear Gym observation dict (depth, rgb, K, T_world_camera and
+        ``workspace``, a ``Workspace.as_array()`` vector; the default workspace where the dict has none);
         ``privileged`` is the env's ``info["privileged"]`` for oracle policies, None for the rest."""
         depth = obs["depth"]
         K = np.asarray(obs["K"], dtype=np.float64)
@@ -51,4 +57,5 @@ class Observation:
                                       fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
         return cls(depth=depth, rgb=obs["rgb"], intrinsics=intrinsics,
                    T_world_camera=np.array(obs["T_world_camera"], dtype=np.float64),
-                   privileged=dict(privileged) if privileged else {})
+                   privileged=dict(privileged) if privileged else {},
+                   workspace=Workspace.from_array(obs["workspace"]) if "workspace" in obs else Workspace())

@@ -3,8 +3,9 @@
 * :func:`depth_to_points`: depth image -> organised H x W x 3 cloud in the camera frame (OpenCV), NaN
   where the camera returned nothing, back-projected as GraspNet's ``create_point_cloud_from_depth_image``
   does (research/grasp_models.md §1): ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``.
-* :class:`WorkspaceBox` / :func:`workspace_mask` / :func:`crop_workspace`: keep the points above the
-  benchmark's table square (world frame, z up, table top at z = 0).
+* :func:`workspace_mask` / :func:`crop_workspace` / :func:`workspace_points`: keep the points inside a
+  :class:`grasp_bench.workspace.Workspace` (world frame, z up, table top at z = 0); ``workspace_points``
+  crops with the observation's own ``observation.workspace`` unless told otherwise.
 * :func:`voxel_down_sample` and :func:`estimate_normals`: Open3D, normals turned towards the camera.
 * :class:`GripperCollisionChecker`: graspnetAPI's ``ModelFreeCollisionDetector`` regions (fingers,
   bottom, approach-shift box, all within the finger height; research/grasp_models.md §7) on a voxelised
@@ -24,6 +25,7 @@ import numpy as np
 from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import CameraIntrinsics
+from grasp_bench.workspace import Workspace
 
 __all__ = [
     "FRANKA_HAND",
@@ -80,45 +82,17 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
-class WorkspaceBox:
-    """An axis-aligned box in the world frame (z up, table top at z = 0); defaults: the benchmark's
-    0.3 x 0.3 m workspace centred at (0.5, 0) and the 15 cm above the table where its objects lie."""
-
-    center_xy: tuple[float, float] = (0.5, 0.0)
-    """Centre of the square on the table, world metres."""
-    half_side_m: float = 0.15
-    """Half the side of the square, metres."""
-    z_min_m: float = 0.002
-    """Lowest kept height above the table, metres (just above the table top, so the table is cut away)."""
-    z_max_m: float = 0.15
-    """Highest kept height above the table, metres."""
-
-    def __post_init__(self) -> None:
-        if not (self.half_side_m > 0 and self.z_max_m > self.z_min_m):
-            raise ConfigError(f"WorkspaceBox needs half_side_m > 0 and z_max_m > z_min_m, got {self}")
-
-    def contains(self, points_world: np.ndarray) -> np.ndarray:
-        """Boolean mask over the leading dimensions of (..., 3) world points; NaN points are outside."""
-        p = np.asarray(points_world)
-        cx, cy = self.center_xy
-        h = self.half_side_m
-        with np.errstate(invalid="ignore"):
-            return (
-                (np.abs(p[..., 0] - cx) <= h)
-                & (np.abs(p[..., 1] - cy) <= h)
-                & (p[..., 2] > self.z_min_m)
-                & (p[..., 2] < self.z_max_m)
-            )
+WorkspaceBox = Workspace
+"""The name this module used before the one workspace type; kept so existing callers still run."""
 
 
-def workspace_mask(points_camera: np.ndarray, T_world_camera: np.ndarray, box: WorkspaceBox = WorkspaceBox()) -> np.ndarray:
+def workspace_mask(points_camera: np.ndarray, T_world_camera: np.ndarray, box: Workspace = Workspace()) -> np.ndarray:
     """Which camera-frame points (..., 3) fall inside ``box`` once moved into the world by ``T_world_camera``."""
     return box.contains(transform_points(T_world_camera, points_camera))
 
 
 def crop_workspace(
-    points_camera: np.ndarray, T_world_camera: np.ndarray, box: WorkspaceBox = WorkspaceBox()
+    points_camera: np.ndarray, T_world_camera: np.ndarray, box: Workspace = Workspace()
 ) -> np.ndarray:
     """The camera-frame points (N x 3, from an organised or flat cloud) that lie inside ``box``."""
     pts = np.asarray(points_camera).reshape(-1, 3)
@@ -126,12 +100,12 @@ def crop_workspace(
 
 
 def workspace_pixel_bounds(
-    intrinsics: CameraIntrinsics, T_world_camera: np.ndarray, box: WorkspaceBox = WorkspaceBox()
+    intrinsics: CameraIntrinsics, T_world_camera: np.ndarray, box: Workspace = Workspace()
 ) -> tuple[int, int, int, int]:
     """Pixel rectangle ``(u0, u1, v0, v1)`` (half-open) that contains the image of ``box``: its eight
     corners projected, clipped to the image. The whole image if a corner lies behind the camera."""
     cx, cy = box.center_xy
-    h = box.half_side_m
+    h = box.half_extent_m
     corners = np.array(
         [[cx + sx * h, cy + sy * h, z] for sx in (-1, 1) for sy in (-1, 1) for z in (box.z_min_m, box.z_max_m)]
     )
@@ -146,9 +120,12 @@ def workspace_pixel_bounds(
     return u0, u1, v0, v1
 
 
-def workspace_points(observation, box: WorkspaceBox = WorkspaceBox()) -> np.ndarray:
-    """World-frame points (N x 3 float64) of an Observation's depth returns that fall inside ``box``,
-    in row-major pixel order. Only the pixel rectangle that can see the box is back-projected."""
+def workspace_points(observation, box: Workspace | None = None) -> np.ndarray:
+    """World-frame points (N x 3 float64) of an Observation's depth returns that fall inside ``box``
+    (default: the observation's own ``workspace``), in row-major pixel order. Only the pixel rectangle
+    that can see the box is back-projected."""
+    if box is None:
+        box = getattr(observation, "workspace", None) or Workspace()
     intr = observation.intrinsics
     depth = np.asarray(observation.depth, dtype=np.float32)
     if depth.shape != (intr.height, intr.width):

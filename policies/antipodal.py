@@ -21,7 +21,7 @@ points to the visible cloud. Then, per sampled contact ``c`` with outward normal
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -31,13 +31,13 @@ from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import (
     FRANKA_HAND,
     GripperCollisionChecker,
-    WorkspaceBox,
     estimate_normals,
     table_collision_mask,
     voxel_down_sample,
     workspace_points,
 )
 from grasp_bench.policies.pair_grasps import diverse_top_k, grasps_from_contact_pairs, tilt_angles
+from grasp_bench.workspace import Workspace
 
 __all__ = ["AntipodalConfig", "AntipodalPolicy"]
 
@@ -103,6 +103,7 @@ class AntipodalConfig:
 _W_ANTIPODAL, _W_VERTICAL, _W_CLEARANCE, _W_CENTRAL, _W_OBSERVED, _W_NARROW = 0.30, 0.25, 0.15, 0.10, 0.10, 0.10
 _MIN_POINTS_PER_CELL = 2  # height-map cells with fewer object points are treated as noise
 _MIN_CELLS_PER_OBJECT = 3
+_TABLE_MARGIN_M = 0.01  # the crop reaches this far below the table top (depth noise on the table)
 _WALL_LEVELS = (0.35, 0.65)  # contact heights on the walls, fractions of the local object height
 
 
@@ -115,7 +116,6 @@ class AntipodalPolicy:
 
     def __init__(self, config: AntipodalConfig | None = None) -> None:
         self.config = config if config is not None else AntipodalConfig()
-        self.workspace = WorkspaceBox(z_min_m=-0.01)
         self.geometry = FRANKA_HAND
         self.reset(self.config.seed)
 
@@ -126,11 +126,13 @@ class AntipodalPolicy:
     def plan(self, observation: Observation) -> GraspSet:
         cfg = self.config
         T = np.asarray(observation.T_world_camera, dtype=np.float64)
-        pts_world = workspace_points(observation, self.workspace)
+        # Down to 1 cm below the table top: the height map needs the table points to see free cells.
+        box = replace(observation.workspace, z_min_m=-_TABLE_MARGIN_M)
+        pts_world = workspace_points(observation, box)
         if len(pts_world) == 0:
             return GraspSet.empty()
         is_obj = pts_world[:, 2] >= cfg.table_z
-        hmap = _HeightMap(pts_world[is_obj], pts_world[~is_obj], self.workspace, cfg.voxel)
+        hmap = _HeightMap(pts_world[is_obj], pts_world[~is_obj], box, cfg.voxel)
         if not hmap.occupied.any():
             return GraspSet.empty()
 
@@ -247,12 +249,12 @@ class AntipodalPolicy:
 class _HeightMap:
     """World-xy grid over the workspace: object footprint, top heights, observed-free table cells."""
 
-    def __init__(self, obj: np.ndarray, table: np.ndarray, box: WorkspaceBox, cell: float) -> None:
+    def __init__(self, obj: np.ndarray, table: np.ndarray, box: Workspace, cell: float) -> None:
         from scipy import ndimage
 
         self.cell = cell
-        self.origin = np.array(box.center_xy) - box.half_side_m
-        self.n = int(np.ceil(2 * box.half_side_m / cell))
+        self.origin = np.array(box.center_xy) - box.half_extent_m
+        self.n = int(np.ceil(2 * box.half_extent_m / cell))
         n = self.n
         oi = self._flat(obj)
         count = np.bincount(oi, minlength=n * n).reshape(n, n)

@@ -14,7 +14,7 @@ import numpy as np
 from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet, approach_to_rotation
 from grasp_bench.observation import Observation
-from grasp_bench.pointcloud import WorkspaceBox, workspace_points
+from grasp_bench.pointcloud import workspace_points
 
 __all__ = ["RandomConfig", "RandomPolicy"]
 
@@ -53,7 +53,6 @@ class RandomPolicy:
 
     def __init__(self, config: RandomConfig | None = None) -> None:
         self.config = config if config is not None else RandomConfig()
-        self.workspace = WorkspaceBox()
         self.reset(self.config.seed)
 
     def reset(self, seed: int | None) -> None:
@@ -61,7 +60,7 @@ class RandomPolicy:
 
     def plan(self, observation: Observation) -> GraspSet:
         cfg, rng = self.config, self._rng
-        pts = workspace_points(observation, self.workspace)
+        pts = workspace_points(observation, observation.workspace)
         n = cfg.num_grasps
         if len(pts) == 0 or n == 0:
             return GraspSet.empty()

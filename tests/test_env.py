@@ -12,6 +12,8 @@ from grasp_bench.envs.clutter_clear import PolicyFailure
 from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
+from grasp_bench.scene.spec import SceneSpec
+from grasp_bench.seeding import env_reset_seed, policy_seed
 from helpers import GroundTruthTopDownPolicy
 
 # Warnings of the env checker that we accept, with the reason for each. None at present: the spaces
@@ -31,6 +33,20 @@ def test_check_env_passes(env_id):
     env.close()
 
 
+def test_the_observation_carries_the_scenes_workspace_and_info_the_policy_seed():
+    env = gym.make("ClutterClear-Delicate-v0", noise="ideal")
+    obs, info = env.reset(seed=2, options={"scene": 3})
+    assert Observation.from_gym(obs).workspace == SceneSpec.from_dict(info["scene"]).workspace
+    assert info["policy_seed"] == policy_seed(3, 2)
+    _, info = env.reset(seed=7)  # no scene asked for: scene 7 % 5
+    assert info["policy_seed"] == policy_seed(2, 7) and info["scene"]["name"] == "delicate-2"
+    env.close()
+    env = gym.make("ClutterClear-Delicate-v0", suite="pile", pile_size=2, noise="ideal")
+    _, info = env.reset(seed=env_reset_seed("pile", 4, 3))
+    assert info["policy_seed"] == policy_seed(4, 3)  # as the runner seeds the policy of pile 4, seed 3
+    env.close()
+
+
 def test_both_make_spellings_work():
     for env_id in ("ClutterClear-Delicate-v0", "grasp_bench:ClutterClear-Delicate-v0"):
         env = gym.make(env_id, noise="ideal", executor_mode="floating")
@@ -41,7 +57,7 @@ def test_both_make_spellings_work():
 def test_observation_has_no_ground_truth_and_is_seeded():
     env = gym.make("ClutterClear-Delicate-v0")
     obs_a, info_a = env.reset(seed=3, options={"scene": 1})
-    assert set(obs_a) == {"depth", "rgb", "K", "T_world_camera"}
+    assert set(obs_a) == {"depth", "rgb", "K", "T_world_camera", "workspace"}
     assert obs_a["depth"].dtype == np.float32 and (obs_a["depth"] > 0).mean() > 0.5
     obs_b, info_b = env.reset(seed=3, options={"scene": 1})
     assert info_a == info_b

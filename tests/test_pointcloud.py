@@ -12,7 +12,6 @@ from grasp_bench.pointcloud import (
     FRANKA_HAND,
     GRASPNET_GRIPPER,
     GripperCollisionChecker,
-    WorkspaceBox,
     crop_workspace,
     depth_to_points,
     estimate_normals,
@@ -23,6 +22,7 @@ from grasp_bench.pointcloud import (
     workspace_mask,
     workspace_points,
 )
+from grasp_bench.workspace import Workspace
 
 K = CameraIntrinsics(width=64, height=48, fx=50.0, fy=52.0, cx=31.5, cy=23.0)
 
@@ -59,10 +59,10 @@ def test_workspace_crop_keeps_points_above_the_table_square():
     cam = transform_points(np.linalg.inv(T), world)
     assert workspace_mask(cam, T).tolist() == [True, True, False, False, False, False]
     np.testing.assert_allclose(crop_workspace(cam, T), cam[:2])
-    box = WorkspaceBox(center_xy=(0.66, 0.0), half_side_m=0.02, z_min_m=0.0, z_max_m=0.05)
+    box = Workspace(center_xy=(0.66, 0.0), half_extent_m=0.02, z_min_m=0.0, z_max_m=0.05)
     assert workspace_mask(cam, T, box).tolist() == [False, False, False, True, False, False]
     with pytest.raises(ConfigError):
-        WorkspaceBox(half_side_m=-1.0)
+        Workspace(half_extent_m=-1.0)
 
 
 def test_workspace_points_equals_full_backprojection_then_crop():
@@ -72,8 +72,9 @@ def test_workspace_points_equals_full_backprojection_then_crop():
     depth = rng.uniform(0.4, 0.62, (240, 320)).astype(np.float32)
     depth[rng.random(depth.shape) < 0.1] = 0.0
     obs = Observation(depth=depth, rgb=np.zeros((240, 320, 3), np.uint8), intrinsics=intr, T_world_camera=T)
-    box = WorkspaceBox(z_min_m=-0.01)
+    box = Workspace(z_min_m=-0.01)
     fast = workspace_points(obs, box)
+    assert np.array_equal(workspace_points(obs), workspace_points(obs, obs.workspace))  # its own, by default
     full = transform_points(T, depth_to_points(depth, intr).reshape(-1, 3).astype(np.float64))
     ref = full[box.contains(full)]
     assert len(fast) == len(ref) > 1000

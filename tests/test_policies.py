@@ -7,6 +7,7 @@ ray caster below.
 
 from __future__ import annotations
 
+import dataclasses
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from grasp_bench.policies.base import Policy
 from grasp_bench.policies.oracle import OracleConfig, OraclePolicy
 from grasp_bench.policies.random_policy import RandomConfig, RandomPolicy
 from grasp_bench.policies.registry import available_policies, make_policy
+from grasp_bench.workspace import Workspace
 from helpers import write_plugin_distribution
 
 # Half of GraspNet's RealSense 1280x720 colour intrinsics: same field of view, a quarter of the rays.
@@ -228,6 +230,17 @@ def test_empty_or_bare_frames_give_empty_grasp_sets():
         g = policy.plan(empty)
         assert isinstance(g, GraspSet) and len(g) == 0
     assert len(AntipodalPolicy().plan(bare_table)) == 0
+
+
+@pytest.mark.parametrize("policy_class", [AntipodalPolicy, RandomPolicy])
+def test_policies_crop_with_the_observations_workspace(two_objects, policy_class):
+    elsewhere = dataclasses.replace(two_objects, workspace=Workspace(center_xy=(1.5, 1.5)))
+    assert len(policy_class().plan(elsewhere)) == 0  # nothing of the frame lies in that workspace
+    around_cylinder = Workspace(center_xy=T_CYL_APART[:2, 3], half_extent_m=0.03)
+    g = policy_class().plan(dataclasses.replace(two_objects, workspace=around_cylinder))
+    assert len(g) > 0
+    xy = world(g, two_objects).translations[:, :2]
+    assert np.all(np.abs(xy - T_CYL_APART[:2, 3]) < 0.03 + 0.02)  # on the cylinder, not the box
 
 
 # -- random --------------------------------------------------------------------------------------------

@@ -12,6 +12,7 @@ from grasp_bench.protocol import compare
 from grasp_bench.protocol.metrics import METRICS, SIZE_CLASS_METRICS, TABLE_METRICS, Rate, compute_metrics
 from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, load_summary, read_rows, run_suite
 from grasp_bench.protocol.tables import results_table
+from grasp_bench.seeding import env_reset_seed
 from helpers import GroundTruthTopDownPolicy
 
 
@@ -71,7 +72,8 @@ def test_a_users_own_gym_loop_sees_what_the_runner_writes(one_scene_run, delicat
     out, _, _ = one_scene_run
     env = gym.make("ClutterClear-Delicate-v0", privileged=True)
     policy = GroundTruthTopDownPolicy(delicate)
-    obs, info = env.reset(seed=0, options={"scene": 0})
+    obs, info = env.reset(seed=env_reset_seed("delicate", 0, 0), options={"scene": 0})
+    policy.reset(info["policy_seed"])  # the seed the runner gives it (docs/seeds.md)
     steps, done = [], False
     while not done:
         obs, _, terminated, truncated, info = env.step(policy.plan(Observation.from_gym(obs, info["privileged"])))

@@ -20,6 +20,8 @@ from grasp_bench.errors import ConfigError, GraspBenchError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.outcome import AttemptResult, Outcome
+from grasp_bench.seeding import executor_seed, pile_episode, policy_seed, sensor_rng, suite_scene
+from grasp_bench.workspace import ARRAY_SIZE as WORKSPACE_ARRAY_SIZE
 
 MAX_GRASPS_IN_ACTION = 256
 """Rows of the fixed-size action Box (for spaces tooling); step also accepts any N x 17 array or GraspSet."""
@@ -41,10 +43,10 @@ class PolicyFailure:
     goes on."""
 
     reason: str
-
-
     outcome: Outcome = Outcome.POLICY_ERROR
     """POLICY_ERROR, or POLICY_TIMEOUT for a call stopped at the plan time limit."""
+
+
 class ClutterClearEnv(gym.Env):
     """A table of small objects, an FR3 with a Franka Hand, and a D435-like camera.
 
@@ -56,13 +58,16 @@ class ClutterClearEnv(gym.Env):
         tree's value). ``suite`` is "delicate" (5 fixed scenes; pick with ``reset(options={"scene":
         k})``) or "pile" (random piles of ``pile_size`` objects of ``object_set``).
       privileged: put ground truth in ``info["privileged"]`` after every reset and step (oracles only).
-    Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4}.
+    Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4,
+      "workspace": the scene's ``Workspace.as_array()``, 6 float64, read back by ``Observation.from_gym``}.
     Action: a GraspSet, or an N x 17 array of GraspNet-1B rows in the camera frame.
     Privileged ground truth (segmentation, object poses and meshes) is kept out of the observation;
     oracle policies get it through one explicit channel, ``privileged=True`` (see ``privileged_state``).
     Info (reset and step): the tallies of ``EpisodeCounts`` (attempts, successes, objects and size
     classes present / removed) and ``end_reason`` (None while the episode goes on); reset adds the
-    scene spec and the objects rejected at the drop; step adds ``attempt`` (the AttemptResult) and the
+    scene spec, the objects rejected at the drop and ``policy_seed``, the seed to pass to ``policy.reset``
+    to reproduce the runner's episode (``grasp_bench.seeding.policy_seed``; docs/seeds.md); step adds
+    ``attempt`` (the AttemptResult) and the
     ``size_class`` of the object it concerned.
     """
 
@@ -110,6 +115,8 @@ class ClutterClearEnv(gym.Env):
                 "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
                 "K": gym.spaces.Box(0.0, 1e4, (3, 3), np.float64),
                 "T_world_camera": gym.spaces.Box(-10.0, 10.0, (4, 4), np.float64),
+                # float64, so the scene's Workspace comes back exactly (Observation.from_gym).
+                "workspace": gym.spaces.Box(-10.0, 10.0, (WORKSPACE_ARRAY_SIZE,), np.float64),
             }
         )
         self.action_space = _action_space()
@@ -124,7 +131,8 @@ class ClutterClearEnv(gym.Env):
         self._sensor_rng: np.random.Generator | None = None
 
     # -- episode set-up ----------------------------------------------------------------------------
-    def _scene_spec_for(self, seed: int, options: dict) -> Any:
+    def _scene_spec_for(self, seed: int, options: dict) -> tuple[Any, int]:
+        """The episode's SceneSpec and the seed its policy gets (``grasp_bench.seeding``)."""
         from grasp_bench.scene.clutter import random_pile_spec
 
         known = {"scene", "pile_size"}
@@ -132,10 +140,10 @@ class ClutterClearEnv(gym.Env):
         if unknown:
             raise ConfigError(f"unknown reset options {sorted(unknown)}; known: {sorted(known)}")
         if self._suite is not None:
-            scene = options.get("scene", seed % len(self._suite.scenes))
-            return self._suite.scene_spec(int(scene), seed)
+            scene = int(options.get("scene", suite_scene(seed, len(self._suite.scenes))))
+            return self._suite.scene_spec(scene, seed), policy_seed(scene, seed)
         size = int(options.get("pile_size", self.config.scene.pile_size))
-        return random_pile_spec(self.config.scene.object_set, size, seed)
+        return random_pile_spec(self.config.scene.object_set, size, seed), policy_seed(*pile_episode(seed))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -146,7 +154,7 @@ class ClutterClearEnv(gym.Env):
         from grasp_bench.sim.backend import make_robot, make_world, populate
 
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
-        spec = self._scene_spec_for(episode_seed, dict(options or {}))
+        spec, episode_policy_seed = self._scene_spec_for(episode_seed, dict(options or {}))
         object_set = load_object_set(spec.object_set)
         settled = settle_scene(spec, physics=self.config.physics, object_set=object_set)
         self.close()
@@ -158,14 +166,13 @@ class ClutterClearEnv(gym.Env):
         self._executor = GraspExecutor(self._world, self._robot, self.config.executor, self._kinematics)
         self._scene_spec = spec
         self._object_set = object_set
-        # One generator per consumer, derived from the episode seed (sensor here; the policy gets its own).
-        sensor_seq, self._executor_seq = np.random.SeedSequence([episode_seed, 0x5EED]).spawn(2)
-        self._sensor_rng = np.random.default_rng(sensor_seq)
-        self._attempt_seed = int(self._executor_seq.generate_state(1)[0])
+        # One generator per consumer, derived from the episode seed (the policy's seed goes in info).
+        self._sensor_rng = sensor_rng(episode_seed)
+        self._episode_seed = episode_seed
         self._counts = EpisodeCounts.start([object_set.get(name).size_class for name in settled.object_names])
         self._capture()
         info = {"scene": spec.to_dict(), "rejected_objects": list(settled.rejected), **self._counts.to_dict(),
-                "end_reason": None}
+                "end_reason": None, "policy_seed": episode_policy_seed}
         return self._observation(), self._with_privileged(info)
 
     # -- helpers -----------------------------------------------------------------------------------
@@ -181,6 +188,7 @@ class ClutterClearEnv(gym.Env):
             "rgb": f.rgb.copy(),
             "K": f.intrinsics.K,
             "T_world_camera": np.array(f.T_world_camera, dtype=np.float64),
+            "workspace": self._scene_spec.workspace.as_array(),
         }
 
     def _with_privileged(self, info: dict) -> dict:
@@ -253,7 +261,7 @@ class ClutterClearEnv(gym.Env):
             grasps.validate()
         except (GraspBenchError, ValueError, TypeError) as exc:
             return AttemptResult(Outcome.POLICY_ERROR, detail=f"invalid action: {exc}")
-        seed = self._attempt_seed + self._counts.attempts
+        seed = executor_seed(self._episode_seed, self._counts.attempts)
         return self._executor.execute(grasps, self._frame.T_world_camera, seed=seed)
 
     def render(self):

@@ -22,14 +22,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from grasp_bench.config import SHORTHANDS, BenchConfig, flatten, recorded_settings
 from grasp_bench.errors import ConfigError, ResultsError
 from grasp_bench.observation import Observation
 from grasp_bench.protocol.metrics import compute_metrics
 from grasp_bench.protocol.provenance import file_sha256, versions
 from grasp_bench.protocol.tables import outcome_table, results_table
+from grasp_bench.seeding import env_reset_seed, policy_seed
 from grasp_bench.protocol.worker import PolicyFault, PolicySpec, PolicyTimeout, PolicyWorker
 
 if TYPE_CHECKING:
@@ -148,16 +147,6 @@ def read_rows(path: Path) -> list[dict]:
 
 def _episode_key(row: dict) -> tuple[int, int]:
     return int(row["scene"]), int(row["seed"])
-
-
-def _policy_seed(scene: int, seed: int) -> int:
-    return int(np.random.SeedSequence([seed, scene, 0x90_11C7]).generate_state(1)[0])
-
-
-def _env_seed(config: RunConfig, scene: int, seed: int) -> int:
-    """The env's reset seed: the evaluation seed for a fixed suite (the suite derives the drop seed),
-    one seed per (scene, seed) for random piles."""
-    return seed * 1000 + scene if config.suite == "pile" else seed
 
 
 def _suite_scenes(config: RunConfig) -> list[int]:
@@ -356,10 +345,11 @@ def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterat
     """One episode through the public Gym API: yields each attempt's row as it happens, then the
     episode's row. Every fact in a row comes from the env's ``info``; this loop only times and writes.
     A policy fault (in ``reset`` or ``plan``) fails the attempts it concerns, never the run."""
-    obs, info = env.reset(seed=_env_seed(config, scene, seed), options={} if config.suite == "pile" else {"scene": scene})
+    reset_seed = env_reset_seed(config.suite, scene, seed)
+    obs, info = env.reset(seed=reset_seed, options={} if config.suite == "pile" else {"scene": scene})
     reset_fault = None
     try:
-        policy.reset(_policy_seed(scene, seed))
+        policy.reset(policy_seed(scene, seed))
     except POLICY_FAULTS as exc:  # a policy that cannot start this episode fails each of its attempts
         reset_fault = _policy_fault(exc, during="reset() raised ")
     head = {"policy": config.policy, "suite": config.suite, "scene": scene, "scene_name": info["scene"]["name"],

@@ -5,19 +5,10 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 
-from grasp_bench.errors import SceneError
+from grasp_bench.errors import ConfigError, SceneError
+from grasp_bench.workspace import Workspace
 
-
-@dataclass(frozen=True)
-class Workspace:
-    """The square on the table where objects are dropped and must come to rest (world frame, metres)."""
-
-    center_xy: tuple[float, float] = (0.5, 0.0)
-    """Workspace centre on the table (m); the FR3 base is at the world origin facing +x."""
-    half_extent_m: float = 0.15
-    """Half side of the 0.3 m square that counts as 'on the table' (VGN/GIGA use a 0.3 m workspace)."""
-    drop_half_extent_m: float = 0.07
-    """Half side of the square in which objects are released: a tight pile, as in the paper's scenes."""
+__all__ = ["SceneSpec", "Workspace"]
 
 
 @dataclass(frozen=True)
@@ -34,6 +25,7 @@ class SceneSpec:
     seed: int
     """Seed of the drop poses (int >= 0)."""
     workspace: Workspace = field(default_factory=Workspace)
+    """Where the objects are dropped and must come to rest (``grasp_bench.workspace``)."""
     name: str = ""
     """Human-readable label, e.g. "delicate-3"."""
 
@@ -48,7 +40,7 @@ class SceneSpec:
         """A JSON-able dict (round-trips through ``from_dict``)."""
         d = asdict(self)
         d["objects"] = list(self.objects)
-        d["workspace"]["center_xy"] = list(self.workspace.center_xy)
+        d["workspace"] = self.workspace.to_dict()
         return d
 
     @classmethod
@@ -58,11 +50,10 @@ class SceneSpec:
         unknown = set(d) - known
         if unknown:
             raise SceneError(f"unknown SceneSpec keys {sorted(unknown)}; expected {sorted(known)}")
-        ws = d.get("workspace", {})
-        bad_ws = set(ws) - {"center_xy", "half_extent_m", "drop_half_extent_m"}
-        if bad_ws:
-            raise SceneError(f"unknown workspace keys {sorted(bad_ws)}")
-        workspace = Workspace(**{**ws, **({"center_xy": tuple(ws["center_xy"])} if "center_xy" in ws else {})})
+        try:
+            workspace = Workspace.from_dict(d.get("workspace", {}))
+        except ConfigError as exc:
+            raise SceneError(str(exc)) from None
         return cls(
             object_set=d["object_set"],
             objects=tuple(d["objects"]),

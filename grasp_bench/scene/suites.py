@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from grasp_bench.errors import SceneError
 from grasp_bench.scene.spec import SceneSpec
+from grasp_bench.seeding import drop_seed
 
 
 @dataclass(frozen=True)
@@ -22,7 +23,8 @@ class Suite:
         """The SceneSpec of scene ``scene`` (0-based) under evaluation seed ``seed``.
 
         Seed 0 is the canonical layout (the table in README); seed s > 0 drops the same objects from
-        other poses, so repeated seeds measure a policy over layouts, not one lucky arrangement.
+        other poses (``grasp_bench.seeding.drop_seed``), so repeated seeds measure a policy over layouts,
+        not one lucky arrangement.
         """
         if not isinstance(scene, int) or not 0 <= scene < len(self.scenes):
             raise SceneError(
@@ -33,7 +35,7 @@ class Suite:
         return SceneSpec(
             object_set=self.object_set,
             objects=self.scenes[scene],
-            seed=self.base_seeds[scene] + 7919 * seed,
+            seed=drop_seed(self.base_seeds[scene], seed),
             name=f"{self.name}-{scene}",
         )
 

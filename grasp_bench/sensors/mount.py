@@ -1,9 +1,9 @@
 """Where the camera stands: a look-at pose in the OpenCV camera convention, and the benchmark's tripod.
 
 Layout (world frame, z up, table top at z = 0): the FR3 base sits at the origin facing +x, the 0.3 x 0.3 m
-workspace is centred at (0.5, 0, 0), and the D435 stands on a tripod across the table from the robot
-(larger x), looking back and down at the workspace centre, as in GraspNet-1Billion's RealSense scenes
-(about 0.45-0.59 m from the objects, research/depth_sim.md §1.4).
+workspace (``grasp_bench.workspace.Workspace``) is centred at (0.5, 0, 0), and the D435 stands on a tripod
+across the table from the robot (larger x), looking back and down at the workspace centre, as in
+GraspNet-1Billion's RealSense scenes (about 0.45-0.59 m from the objects, research/depth_sim.md §1.4).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_bench.errors import ConfigError
+from grasp_bench.workspace import Workspace
 
 __all__ = ["TripodMount", "look_at"]
 
@@ -50,16 +51,17 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 class TripodMount:
     """A camera on a tripod: where it stands and what it looks at (world frame, metres).
 
-    The default puts the camera 0.5 m from the workspace centre (0.5, 0, 0), on the far side of the table
-    from the robot, 60 degrees below horizontal. At that tilt the FR3 base at the origin is about 32
+    The default puts the camera 0.5 m from the workspace centre (``Workspace().center``), on the far side
+    of the table from the robot, 60 degrees below horizontal. At that tilt the FR3 base at the origin is about 32
     degrees above the optical axis, outside the D435's +-29 degree vertical field of view at 848x480,
     while the whole workspace is in view. (At 0.5 m the 0.3 m workspace spans about a third of the
     D435's 90 degree wide image; filling the frame would need a camera closer than its Min-Z allows.)
     """
 
     eye: tuple[float, float, float] = (0.75, 0.0, 0.4330127018922193)
-    """Camera (left IR imager) position, world metres: (0.5 + 0.5 cos 60 deg, 0, 0.5 sin 60 deg)."""
-    target: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    """Camera (left IR imager) position, world metres: (0.5 + 0.5 cos 60 deg, 0, 0.5 sin 60 deg), which
+    is ``looking_at()``'s eye (a test holds them equal)."""
+    target: tuple[float, float, float] = Workspace().center
     """Point on the optical axis the camera looks at, world metres (the workspace centre)."""
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     """World direction that appears towards the top of the image."""
@@ -67,7 +69,7 @@ class TripodMount:
     @classmethod
     def looking_at(
         cls,
-        target=(0.5, 0.0, 0.0),
+        target=Workspace().center,
         distance_m: float = 0.5,
         elevation_deg: float = 60.0,
         azimuth_deg: float = 0.0,
