@@ -5,11 +5,13 @@ Importing the package registers the Gymnasium environments ``ClutterClear-Delica
 """
 
 from grasp_bench.envs import ENV_IDS, register_envs
+from grasp_bench.envs.gym_policy import GymPolicy
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import CameraIntrinsics, Observation
 from grasp_bench.outcome import AttemptResult, Outcome
 
 __version__ = "0.1.0"
-__all__ = ["ENV_IDS", "AttemptResult", "CameraIntrinsics", "GraspSet", "Observation", "Outcome", "__version__"]
+__all__ = ["ENV_IDS", "AttemptResult", "CameraIntrinsics", "GraspSet", "GymPolicy", "Observation", "Outcome",
+           "__version__"]
 
 register_envs()

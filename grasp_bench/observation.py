@@ -1,4 +1,8 @@
-"""What a policy sees: one camera frame. Plain data, no simulator imports."""
+"""What a policy sees: one camera frame. Plain data, no simulator imports.
+
+``Observation.from_gym`` and ``Observation.to_gym`` convert between it and the ClutterClear envs' Gym
+observation dict; ``grasp_bench.envs.gym_policy.GymPolicy`` wraps a policy to act on the dict.
+"""
 
 from __future__ import annotations
 
@@ -59,3 +63,16 @@ class Observation:
                    T_world_camera=np.array(obs["T_world_camera"], dtype=np.float64),
                    privileged=dict(privileged) if privileged else {},
                    workspace=Workspace.from_array(obs["workspace"]) if "workspace" in obs else Workspace())
+
+    def to_gym(self) -> dict:
+        """The ClutterClear Gym observation dict of this frame (the inverse of ``from_gym``; the
+        privileged ground truth stays out, as the env keeps it in ``info``): ``depth`` H x W float32,
+        ``rgb`` H x W x 3 uint8, ``K`` 3 x 3, ``T_world_camera`` 4 x 4 and ``workspace`` (6 float64),
+        every array a fresh copy."""
+        return {
+            "depth": np.array(self.depth, dtype=np.float32),
+            "rgb": np.array(self.rgb, dtype=np.uint8),
+            "K": self.intrinsics.K,
+            "T_world_camera": np.array(self.T_world_camera, dtype=np.float64),
+            "workspace": self.workspace.as_array(),
+        }

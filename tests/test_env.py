@@ -17,16 +17,16 @@ from grasp_bench.seeding import env_reset_seed, policy_seed
 from helpers import GroundTruthTopDownPolicy
 
 # Warnings of the env checker that we accept, with the reason for each. None at present: the spaces
-# have finite bounds and every observation lies inside them.
+# have finite bounds, every observation lies inside them, and sampled actions are valid grasps.
 ACCEPTED_WARNINGS: tuple[str, ...] = ()
 
 
 @pytest.mark.parametrize("env_id", grasp_bench.ENV_IDS)
 def test_check_env_passes(env_id):
-    env = gym.make(env_id)
+    env = gym.make(env_id)  # check_env makes its own rgb_array env from the spec for the render check
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
+        check_env(env.unwrapped)
     unexpected = [str(w.message) for w in caught
                   if not any(a in str(w.message) for a in ACCEPTED_WARNINGS) and issubclass(w.category, UserWarning)]
     assert not unexpected, unexpected

@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from grasp_bench.envs.action_space import GraspRows, as_grasp_set
 from grasp_bench.envs.episode import EpisodeCounts, EpisodeStatus, default_attempt_cap, episode_status
 from grasp_bench.errors import ConfigError, GraspBenchError
 from grasp_bench.grasp import GraspSet
@@ -22,19 +23,6 @@ from grasp_bench.observation import Observation
 from grasp_bench.outcome import AttemptResult, Outcome
 from grasp_bench.seeding import executor_seed, pile_episode, policy_seed, sensor_rng, suite_scene
 from grasp_bench.workspace import ARRAY_SIZE as WORKSPACE_ARRAY_SIZE
-
-MAX_GRASPS_IN_ACTION = 256
-"""Rows of the fixed-size action Box (for spaces tooling); step also accepts any N x 17 array or GraspSet."""
-
-
-def _action_space() -> gym.spaces.Box:
-    """Bounds of one GraspNet-1B row: score, width/height/depth (m), rotation entries, translation (m,
-    camera frame), object id."""
-    low = np.array([-1e3, 0, 0, 0] + [-1.0] * 9 + [-2.0] * 3 + [-1.0])
-    high = np.array([1e3, 0.1, 0.1, 0.1] + [1.0] * 9 + [2.0] * 3 + [1e3])
-    return gym.spaces.Box(np.tile(low, (MAX_GRASPS_IN_ACTION, 1)), np.tile(high, (MAX_GRASPS_IN_ACTION, 1)),
-                          dtype=np.float64)
-
 
 @dataclass(frozen=True)
 class PolicyFailure:
@@ -60,7 +48,12 @@ class ClutterClearEnv(gym.Env):
       privileged: put ground truth in ``info["privileged"]`` after every reset and step (oracles only).
     Observation: {"depth": H x W float32 m, "rgb": H x W x 3 uint8, "K": 3 x 3, "T_world_camera": 4 x 4,
       "workspace": the scene's ``Workspace.as_array()``, 6 float64, read back by ``Observation.from_gym``}.
-    Action: a GraspSet, or an N x 17 array of GraspNet-1B rows in the camera frame.
+    Action: ``GraspRows`` (``envs/action_space.py``): an N x 17 float64 array of GraspNet-1B rows in the
+      camera frame, any N >= 0, best first; a GraspSet is accepted too. ``action_space.sample()`` draws
+      a few valid grasps over the workspace; ``action_space.contains`` is the env's own validity check,
+      and an action outside it is recorded as a ``policy_error`` attempt, not raised. A custom space
+      rather than a masked fixed-size Box, so that a policy's rows are an action as they are and
+      samples are valid rotations; vector envs batch it as a Tuple (docs/gym_api.md).
     Privileged ground truth (segmentation, object poses and meshes) is kept out of the observation;
     oracle policies get it through one explicit channel, ``privileged=True`` (see ``privileged_state``).
     Info (reset and step): the tallies of ``EpisodeCounts`` (attempts, successes, objects and size
@@ -69,6 +62,11 @@ class ClutterClearEnv(gym.Env):
     to reproduce the runner's episode (``grasp_bench.seeding.policy_seed``; docs/seeds.md); step adds
     ``attempt`` (the AttemptResult) and the
     ``size_class`` of the object it concerned.
+    Episode end: ``terminated`` when the table is clear, ``truncated`` at two failures in a row or the
+      attempt cap (the registered ``max_episode_steps`` is the default cap of the largest table);
+      ``step()`` before ``reset()``, after the episode ended or after a ``reset()`` that raised raises
+      ``gymnasium.error.ResetNeeded``. Bad constructor arguments raise ``ConfigError`` (or the
+      object-set / scene error naming the problem) at construction, not at the first reset.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
@@ -102,7 +100,9 @@ class ClutterClearEnv(gym.Env):
         scene = self.config.scene
         self._suite = get_suite(scene.suite) if scene.suite != "pile" else None
         self.render_mode = render_mode
-        self.privileged = bool(privileged)
+        if not isinstance(privileged, bool):
+            raise ConfigError(f"privileged must be True or False, got {privileged!r}")
+        self.privileged = privileged
         self.robot_description = load_fr3()
         sensor_config = self.config.sensor
         sensor = sensor_model_preset(sensor_config.camera)
@@ -119,7 +119,7 @@ class ClutterClearEnv(gym.Env):
                 "workspace": gym.spaces.Box(-10.0, 10.0, (WORKSPACE_ARRAY_SIZE,), np.float64),
             }
         )
-        self.action_space = _action_space()
+        self.action_space = GraspRows(self.camera.T_world_camera)
         self._world = None
         self._robot = None
         self._executor = None
@@ -129,6 +129,12 @@ class ClutterClearEnv(gym.Env):
         self._scene_spec = None
         self._object_set = None
         self._sensor_rng: np.random.Generator | None = None
+        self._episode_over = True
+        """True before the first reset, after a terminated/truncated step and after a reset that raised."""
+        if scene.suite == "pile":
+            from grasp_bench.scene.clutter import random_pile_spec
+
+            random_pile_spec(scene.object_set, scene.pile_size, 0)  # an unknown set or a bad size fails here
 
     # -- episode set-up ----------------------------------------------------------------------------
     def _scene_spec_for(self, seed: int, options: dict) -> tuple[Any, int]:
@@ -139,6 +145,9 @@ class ClutterClearEnv(gym.Env):
         unknown = set(options) - known
         if unknown:
             raise ConfigError(f"unknown reset options {sorted(unknown)}; known: {sorted(known)}")
+        for key in known & set(options):
+            if isinstance(options[key], bool) or not isinstance(options[key], (int, np.integer)):
+                raise ConfigError(f"reset option {key!r} takes an int, got {options[key]!r}")
         if self._suite is not None:
             scene = int(options.get("scene", suite_scene(seed, len(self._suite.scenes))))
             return self._suite.scene_spec(scene, seed), policy_seed(scene, seed)
@@ -146,6 +155,7 @@ class ClutterClearEnv(gym.Env):
         return random_pile_spec(self.config.scene.object_set, size, seed), policy_seed(*pile_episode(seed))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._episode_over = True  # until this reset has succeeded
         super().reset(seed=seed)
         from grasp_bench.robot.executor import GraspExecutor
         from grasp_bench.robot.kinematics import FR3Kinematics
@@ -171,6 +181,7 @@ class ClutterClearEnv(gym.Env):
         self._episode_seed = episode_seed
         self._counts = EpisodeCounts.start([object_set.get(name).size_class for name in settled.object_names])
         self._capture()
+        self._episode_over = False
         info = {"scene": spec.to_dict(), "rejected_objects": list(settled.rejected), **self._counts.to_dict(),
                 "end_reason": None, "policy_seed": episode_policy_seed}
         return self._observation(), self._with_privileged(info)
@@ -183,13 +194,8 @@ class ClutterClearEnv(gym.Env):
         # Fresh arrays on every call: a step that clears the table shows the last frame again, and
         # Gymnasium asks that no two returns share an object (callers keep what they are given).
         f = self._frame
-        return {
-            "depth": f.depth.copy(),
-            "rgb": f.rgb.copy(),
-            "K": f.intrinsics.K,
-            "T_world_camera": np.array(f.T_world_camera, dtype=np.float64),
-            "workspace": self._scene_spec.workspace.as_array(),
-        }
+        return Observation(depth=f.depth, rgb=f.rgb, intrinsics=f.intrinsics, T_world_camera=f.T_world_camera,
+                           workspace=self._scene_spec.workspace).to_gym()
 
     def _with_privileged(self, info: dict) -> dict:
         return {**info, "privileged": self.privileged_state()} if self.privileged else info
@@ -233,8 +239,10 @@ class ClutterClearEnv(gym.Env):
         return counts, episode_status(counts, self._cap())
 
     def step(self, action):
-        if self._world is None:
-            raise ConfigError("call reset() before step()")
+        if self._episode_over or self._world is None:
+            raise gym.error.ResetNeeded(
+                "step() needs a running episode: call reset() first (before the first step, after "
+                "terminated or truncated, and after a reset() that raised)")
         result = self._attempt(action)
         # What left the table leaves the scene (a protocol decision), before the robot retreats and
         # the rest settles: the same order of simulator calls as ever, so episodes stay bit-identical.
@@ -242,6 +250,7 @@ class ClutterClearEnv(gym.Env):
             self._world.remove_object(index)
         self._executor.retreat()
         self._counts, status = self.evaluate(result)
+        self._episode_over = status.terminated or status.truncated
         if not status.terminated:
             self._capture()
         info = {
@@ -257,8 +266,7 @@ class ClutterClearEnv(gym.Env):
         if isinstance(action, PolicyFailure):
             return AttemptResult(action.outcome, detail=action.reason)
         try:
-            grasps = action if isinstance(action, GraspSet) else GraspSet(np.asarray(action, dtype=np.float64))
-            grasps.validate()
+            grasps = as_grasp_set(action)
         except (GraspBenchError, ValueError, TypeError) as exc:
             return AttemptResult(Outcome.POLICY_ERROR, detail=f"invalid action: {exc}")
         seed = executor_seed(self._episode_seed, self._counts.attempts)
