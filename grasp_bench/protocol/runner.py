@@ -171,7 +171,9 @@ def make_env(config: RunConfig, privileged: bool = False):
     import gymnasium as gym
 
     env_id = "ClutterClear-Pile-v0" if config.suite == "pile" else "ClutterClear-Delicate-v0"
-    return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged)
+    # The env applies the attempt cap itself (protocol.max_attempts); the spec's TimeLimit, meant for
+    # plain Gym loops, must not cut a run whose configured cap is above it.
+    return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged, max_episode_steps=-1)
 
 
 def _check_out_dir(out_dir: Path) -> None:
