@@ -88,6 +88,18 @@ def test_registered_time_limits_are_the_default_attempt_cap_of_the_largest_table
         assert gym.spec(env_id).max_episode_steps == MAX_EPISODE_STEPS[env_id]
 
 
+def test_the_runner_leaves_the_attempt_cap_to_the_env():
+    from grasp_bench.protocol.runner import make_env
+
+    bench = with_overrides(BenchConfig(), {"protocol.max_attempts": 30})
+    env = make_env(RunConfig(policy="antipodal", bench=bench))
+    wrapper = env
+    while isinstance(wrapper, gym.Wrapper):
+        assert not isinstance(wrapper, gym.wrappers.TimeLimit)  # 30 > the spec's 14
+        wrapper = wrapper.env
+    env.close()
+
+
 # -- the env with real frames ----------------------------------------------------------------------
 def test_a_sampled_action_is_executed_and_the_obs_dict_round_trips():
     env = gym.make("ClutterClear-Delicate-v0", executor_mode="floating", noise="ideal", render_mode="rgb_array")
