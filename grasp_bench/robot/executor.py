@@ -23,7 +23,7 @@ from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import AttemptResult, Outcome
 from grasp_bench.pointcloud import FRANKA_HAND, GripperGeometry
 from grasp_bench.robot.config import MIN_CLEARANCE_RISE, MODES, ExecutorConfig
-from grasp_bench.robot.kinematics import FR3Kinematics
+from grasp_bench.robot.kinematics import FR3Kinematics, converged
 from grasp_bench.sim.backend import Arm, FloatingHand, Robot, World
 
 __all__ = ["MODES", "Candidate", "ExecutorConfig", "GraspExecutor", "GraspFilter", "fingertip_points", "grasps_to_tcp"]
@@ -89,13 +89,13 @@ class GraspFilter:
         self.T_world_base = np.asarray(T_world_base, dtype=float)
         self.T_base_world = np.linalg.inv(self.T_world_base)
 
-    def candidates(self, grasps: GraspSet, T_world_camera: np.ndarray, fingertip_below_tcp_m: float,
-                   max_width_m: float, seed: int = 0) -> list[Candidate]:
-        """Feasible candidates in rank order (best first)."""
+    def _cleared(self, grasps: GraspSet, T_world_camera: np.ndarray, fingertip_below_tcp_m: float,
+                 max_width_m: float):
+        """The top-ranked grasps that clear the table: (ranked, world grasps, widths, T_tcp, T_pre, keep)."""
         cfg = self.config
         ranked = np.argsort(-grasps.scores, kind="stable")[: cfg.max_candidates]
         if ranked.size == 0:
-            return []
+            return None
         world = grasps[ranked].transformed(T_world_camera)
         T_tcp = grasps_to_tcp(world, fingertip_below_tcp_m)
         widths = np.clip(world.widths + cfg.open_margin_m, 0.0, max_width_m)
@@ -112,11 +112,12 @@ class GraspFilter:
         T_pre[:, :3, 3] -= cfg.pregrasp_distance_m * approach
         keep = np.flatnonzero(ok)
         if keep.size == 0:
-            return []
-        if self.kinematics is None:  # floating hand: anything above the table is reachable
-            return [Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), T_tcp[i], T_pre[i], None, None)
-                    for i in keep]
-        # Both hand orientations (the fingers are symmetric), grasp and pre-grasp, in one IK batch.
+            return None
+        return ranked, world, widths, T_tcp, T_pre, keep
+
+    @staticmethod
+    def _variants(keep: np.ndarray, T_tcp: np.ndarray, T_pre: np.ndarray) -> list:
+        """Both hand orientations (the fingers are symmetric) of each kept grasp, unflipped first."""
         variants = []
         for i in keep:
             for flip in (np.eye(3), R_FLIP):
@@ -124,6 +125,20 @@ class GraspFilter:
                 Tg[:3, :3] = Tg[:3, :3] @ flip
                 Tp[:3, :3] = Tp[:3, :3] @ flip
                 variants.append((i, Tg, Tp))
+        return variants
+
+    def candidates(self, grasps: GraspSet, T_world_camera: np.ndarray, fingertip_below_tcp_m: float,
+                   max_width_m: float, seed: int = 0) -> list[Candidate]:
+        """Feasible candidates in rank order (best first): every examined grasp's IK solved."""
+        cleared = self._cleared(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m)
+        if cleared is None:
+            return []
+        ranked, world, widths, T_tcp, T_pre, keep = cleared
+        if self.kinematics is None:  # floating hand: anything above the table is reachable
+            return [Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), T_tcp[i], T_pre[i], None, None)
+                    for i in keep]
+        # Both hand orientations, grasp and pre-grasp, in one IK batch.
+        variants = self._variants(keep, T_tcp, T_pre)
         targets = np.stack([self.T_base_world @ v[1] for v in variants] + [self.T_base_world @ v[2] for v in variants])
         ik = self.kinematics.ik(targets, seed=seed)
         m = len(variants)
@@ -136,6 +151,33 @@ class GraspFilter:
             out.append(Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), Tg, Tp, ik.q[k], ik.q[m + k]))
         out.sort(key=lambda c: list(ranked).index(c.rank))
         return out
+
+    def best(self, grasps: GraspSet, T_world_camera: np.ndarray, fingertip_below_tcp_m: float,
+             max_width_m: float, seed: int = 0) -> tuple[Candidate | None, int]:
+        """The candidate ``candidates()`` would put first, and how many grasps count as feasible.
+
+        IK is solved lazily: the best cleared grasp, unflipped, from the seed configuration alone (2
+        targets instead of 4 per examined grasp). When both its targets converge there, that answer
+        is the one the full batch gives (each problem stops on its own once converged), and this
+        grasp runs; otherwise every examined grasp is solved as ``candidates()`` does. In the lazy
+        case the count is the grasps that clear the table (their reachability was not examined).
+        """
+        cleared = self._cleared(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m)
+        if cleared is None:
+            return None, 0
+        ranked, world, widths, T_tcp, T_pre, keep = cleared
+        if self.kinematics is not None:
+            i = keep[0]
+            Tg, Tp = T_tcp[i].copy(), T_pre[i].copy()
+            ik = self.kinematics.ik(np.stack([self.T_base_world @ Tg, self.T_base_world @ Tp]), seed=seed,
+                                    seed_only=True)
+            if not converged(ik).all():
+                found = self.candidates(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m, seed=seed)
+                return (found[0] if found else None), len(found)
+            q_grasp, q_pregrasp = ik.q[0], ik.q[1]
+        else:
+            i, Tg, Tp, q_grasp, q_pregrasp = keep[0], T_tcp[keep[0]], T_pre[keep[0]], None, None
+        return Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), Tg, Tp, q_grasp, q_pregrasp), len(keep)
 
 
 class ArmMotion:
@@ -273,13 +315,11 @@ class GraspExecutor:
         n = len(grasps)
         if n == 0:
             return AttemptResult(Outcome.NO_GRASP, detail="the policy proposed no grasp")
-        candidates = self.filter.candidates(
-            grasps, T_world_camera, desc.fingertip_below_tcp_m, 2 * desc.finger_max_m, seed=seed
-        )
-        base = dict(n_proposed=n, n_feasible=len(candidates))
-        if not candidates:
+        c, n_feasible = self.filter.best(grasps, T_world_camera, desc.fingertip_below_tcp_m, 2 * desc.finger_max_m,
+                                         seed=seed)
+        base = dict(n_proposed=n, n_feasible=n_feasible)
+        if c is None:
             return AttemptResult(Outcome.UNREACHABLE, detail="no examined grasp clears the table and is reachable", **base)
-        c = candidates[0]
         base.update(grasp_rank=c.rank, grasp_width_m=c.grasp_width_m)
         z_before = {i: float(self.world.object_pose(i)[2, 3]) for i in self.world.object_indices}
         name = lambda i: self.world.object_spec(i).name  # noqa: E731

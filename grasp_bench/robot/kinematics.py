@@ -23,7 +23,7 @@ import torch
 from grasp_bench.errors import ConfigError, RobotDescriptionError
 from grasp_bench.robot.description import RobotDescription
 
-__all__ = ["FR3Kinematics", "IKResult"]
+__all__ = ["FR3Kinematics", "IKResult", "converged"]
 
 # (random restarts, max iterations, stop a target once all its restarts stall) per round. Round 0 runs
 # from the seed configuration alone; later rounds only for the targets still unsolved. Tuned on 256
@@ -36,6 +36,17 @@ _ROUNDS = ((0, 40, True), (7, 60, False), (32, 120, False))
 # gets there or stops improving: it would otherwise return the first iterate inside the caller's
 # tolerance, usually right at its edge (0.3 mm, 0.5 deg), and a grasp wants the pose itself.
 _SOLVER_TOL = (1e-6, 1e-5)
+
+
+def converged(result: "IKResult") -> np.ndarray:
+    """(B,) bool: the targets solved to the solver's own tolerance, not just the caller's.
+
+    A first-round answer that converged is the iterate at which it converged, whatever else is in the
+    batch (each problem stops on its own); one that only met the caller's tolerance is the last
+    iterate, which depends on how long the rest of its batch kept the solver running."""
+    # Half the solver's tolerance: its own rotation error (a quaternion difference) and the geodesic
+    # angle measured here differ slightly, and a doubtful case only costs the caller a full solve.
+    return result.success & (result.pos_error_m < 0.5 * _SOLVER_TOL[0]) & (result.rot_error_rad < 0.5 * _SOLVER_TOL[1])
 
 
 @dataclass(frozen=True)
@@ -194,11 +205,12 @@ class FR3Kinematics:
         return torch.clamp(solution.solutions, self._lower, self._upper)
 
     def ik(self, targets: np.ndarray, q_seed: np.ndarray | None = None, seed: int = 0,
-           pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2) -> IKResult:
+           pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2, seed_only: bool = False) -> IKResult:
         """Joint angles that put the TCP at ``targets`` ((4, 4) or (B, 4, 4) ``T_base_tcp``).
 
         ``q_seed`` ((7,) or (B, 7), default the ready pose) is tried first; among the restarts that
         succeed, the one closest to it in joint space is returned. ``seed`` drives the restarts.
+        ``seed_only``: run the first round alone (from ``q_seed``, no random restarts).
         """
         T = np.asarray(targets, dtype=np.float64)
         T = T.reshape(1, 4, 4) if T.shape == (4, 4) else T
@@ -230,7 +242,7 @@ class FR3Kinematics:
         ok_best = torch.zeros(B, dtype=torch.bool)
         todo = torch.arange(B)
         with torch.no_grad():
-            for n_random, iterations, stop_stalled in _ROUNDS:
+            for n_random, iterations, stop_stalled in _ROUNDS[:1] if seed_only else _ROUNDS:
                 if todo.numel() == 0:
                     break
                 n = todo.numel()

@@ -69,12 +69,15 @@ class PyBulletFloatingHand(PyBulletFrankaHand):
         self.body_id = c.loadURDF(str(hand_urdf(description)), position, quaternion,
                                   flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         self._attach_hand(description.hand_link)
+        self._T_link_inertial_cached = self._T_link_inertial()
+        self._quaternion_of: tuple[bytes, list] | None = None
         position, quaternion = matrix_to_pose(T_world_home @ self._T_link_inertial())
         self.constraint = c.createConstraint(self.body_id, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0],
                                              [0, 0, 0], position, childFrameOrientation=quaternion)
         c.changeConstraint(self.constraint, maxForce=HAND_CONSTRAINT_FORCE_N)
         # The hand frame -> TCP offset, read from the loaded model rather than repeated here.
         self.T_hand_tcp = np.linalg.inv(self._hand_pose()) @ self.link_pose(self.tcp_link_id)
+        self._T_tcp_hand = np.linalg.inv(self.T_hand_tcp)
         self.reset_fingers(2 * description.finger_max_m)
 
     def _T_link_inertial(self) -> np.ndarray:
@@ -87,7 +90,14 @@ class PyBulletFloatingHand(PyBulletFrankaHand):
 
     def _hand_target(self, T_world_tcp: np.ndarray) -> tuple[list, list]:
         # The constraint pins the base's inertial frame (PyBullet's base frame), not the link frame.
-        return matrix_to_pose(T_world_tcp @ np.linalg.inv(self.T_hand_tcp) @ self._T_link_inertial())
+        # The same products as ever, in the same order (bit-identical targets); along a straight line
+        # the orientation is constant, so its quaternion (a scipy call, 20x the constraint update) is
+        # computed once per orientation.
+        T = T_world_tcp @ self._T_tcp_hand @ self._T_link_inertial_cached
+        key = T[:3, :3].tobytes()
+        if self._quaternion_of is None or self._quaternion_of[0] != key:
+            self._quaternion_of = (key, matrix_to_pose(T)[1])
+        return list(map(float, T[:3, 3])), list(self._quaternion_of[1])
 
     def teleport_tcp(self, T_world_tcp: np.ndarray) -> None:
         """Place the hand so its TCP is at ``T_world_tcp`` (no motion simulated)."""

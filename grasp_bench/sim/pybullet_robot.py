@@ -38,6 +38,9 @@ class PyBulletRobot(PyBulletFrankaHand):
         joints, links = self._attach_hand(description.base_link)
         self.link_index = links
         self.arm_joint_ids = [joints[n] for n in description.arm_joints]
+        self._arm_forces = [float(f) for f in description.arm_limits.effort]
+        self._arm_position_gains = [ARM_POSITION_GAIN] * len(self.arm_joint_ids)
+        self._arm_velocity_gains = [ARM_VELOCITY_GAIN] * len(self.arm_joint_ids)
         self.hand_link_ids = {links[description.hand_link], self.tcp_link_id, *self.finger_link_ids}
         self.reset_arm(np.asarray(description.ready_q))
         self.reset_fingers(2 * description.finger_max_m)
@@ -61,10 +64,15 @@ class PyBulletRobot(PyBulletFrankaHand):
         """Position-control the arm joints to ``q`` (rad) with the URDF efforts as force limits."""
         limits = self.description.arm_limits
         c = self.world.client
-        for i, (jid, value) in enumerate(zip(self.arm_joint_ids, q)):
-            kwargs = {}
-            if max_velocity is not None:
-                kwargs["maxVelocity"] = float(max_velocity[i])
+        if max_velocity is None:
+            # One call for the seven drives, every step of a motion; the motors get the same settings
+            # as seven setJointMotorControl2 calls (target velocity 0, the same gains and forces).
+            c.setJointMotorControlArray(
+                self.body_id, self.arm_joint_ids, pybullet.POSITION_CONTROL,
+                targetPositions=[float(v) for v in q], forces=self._arm_forces,
+                positionGains=self._arm_position_gains, velocityGains=self._arm_velocity_gains)
+            return
+        for i, (jid, value) in enumerate(zip(self.arm_joint_ids, q)):  # per-joint speed caps: no array form
             c.setJointMotorControl2(
                 self.body_id,
                 jid,
@@ -73,5 +81,5 @@ class PyBulletRobot(PyBulletFrankaHand):
                 force=limits.effort[i],
                 positionGain=ARM_POSITION_GAIN,
                 velocityGain=ARM_VELOCITY_GAIN,
-                **kwargs,
+                maxVelocity=float(max_velocity[i]),
             )
