@@ -302,9 +302,9 @@ def test_same_seed_same_depth_other_seed_other_depth(renderer):
 def test_bad_tier_and_inputs_raise_config_error():
     sensor = sensor_model_preset("d435_848x480")
     depth = np.full((480, 848), 0.5, np.float32)
-    assert NOISE_TIERS == ("ideal", "fast")
+    assert NOISE_TIERS[:2] == ("ideal", "fast")  # issue 17's tiers follow (tests/test_sensor_noise_tiers.py)
     with pytest.raises(ConfigError, match="ideal, fast"):
-        apply_noise(depth, sensor, "stereo", np.random.default_rng(0))
+        apply_noise(depth, sensor, "kinect", np.random.default_rng(0))
     with pytest.raises(ConfigError, match="ideal, fast"):
         D435Camera(noise_tier="kinect")
     with pytest.raises(ConfigError, match="Generator"):

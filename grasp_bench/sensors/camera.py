@@ -17,7 +17,8 @@ from grasp_bench.errors import ConfigError
 from grasp_bench.observation import CameraIntrinsics, Observation
 from grasp_bench.sensors.intrinsics import SensorModel, sensor_model_preset
 from grasp_bench.sensors.mount import TripodMount
-from grasp_bench.sensors.noise import D435NoiseParams, apply_noise, check_tier
+from grasp_bench.sensors.materials import instance_materials
+from grasp_bench.sensors.noise import MATERIAL_TIERS, SCENE_TIERS, D435NoiseParams, apply_noise, check_tier
 from grasp_bench.sensors.raycast import MeshInstance, RaycastRenderer
 
 __all__ = ["CameraFrame", "D435Camera"]
@@ -65,6 +66,7 @@ class D435Camera:
     _renderer: RaycastRenderer = field(
         default_factory=RaycastRenderer, init=False, repr=False, compare=False
     )
+    _stereo_rig: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_tier(self.noise_tier)
@@ -95,13 +97,25 @@ class D435Camera:
         """4 x 4 pose of the camera (OpenCV frame) in the world."""
         return self.mount.T_world_camera
 
+    def _stereo(self):
+        from grasp_bench.sensors.stereo import StereoRig  # lazy: needs OpenCV (the [stereo] extra)
+
+        rig = self._stereo_rig.get("rig")
+        if rig is None:
+            rig = self._stereo_rig["rig"] = StereoRig(self.sensor_model, self.noise_params, self._renderer)
+        return rig
+
     def capture(self, instances: Sequence[MeshInstance], rng: np.random.Generator) -> CameraFrame:
         """Render ``instances`` and pass the depth through the noise tier, drawing from ``rng``."""
         T_world_camera = self.T_world_camera
         frame = self._renderer.render(
             instances, self.intrinsics, T_world_camera, self.noise_params.max_range_m
         )
-        depth = apply_noise(frame.depth, self.sensor_model, self.noise_tier, rng, self.noise_params)
+        if self.noise_tier in SCENE_TIERS:
+            depth = self._stereo().capture(instances, frame, T_world_camera, rng)
+        else:
+            material = instance_materials(instances, frame.segmentation) if self.noise_tier in MATERIAL_TIERS else None
+            depth = apply_noise(frame.depth, self.sensor_model, self.noise_tier, rng, self.noise_params, material)
         return CameraFrame(
             depth=depth,
             rgb=frame.rgb,

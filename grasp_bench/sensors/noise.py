@@ -3,7 +3,9 @@
 A tier is a name mapped to a function ``(depth, sensor_model, rng, params) -> depth``; :data:`NOISE_TIERS`
 lists them. ``ideal`` returns the rendered depth. ``fast`` is the analytic single-view model of
 ``research/depth_sim.md`` §6 (Isaac-Sim-like disparity noise plus simkinect-like lateral jitter, with
-the D4 stereo geometry); a later ``stereo`` tier (IR pattern + SGBM) slots into the same table.
+the D4 stereo geometry). ``fast_correlated`` / ``fast_correlated_noisy`` (``correlated.py``) add smooth
+error, per-material holes and a named unit's noise level; ``stereo`` (``stereo.py``: IR pattern + SGBM)
+renders the scene itself, so :class:`~grasp_bench.sensors.camera.D435Camera` runs it.
 
 All randomness comes from the caller's ``np.random.Generator``, so one seed reproduces a frame bit for bit.
 Depth is float32 metres along the optical axis; 0 means "no return" on input and on output.
@@ -22,7 +24,8 @@ from scipy.ndimage import maximum_filter1d
 from grasp_bench.errors import ConfigError
 from grasp_bench.sensors.intrinsics import SensorModel
 
-__all__ = ["NOISE_TIERS", "D435NoiseParams", "apply_noise", "check_tier", "stereo_geometry_masks"]
+__all__ = ["MATERIAL_TIERS", "NOISE_TIERS", "SCENE_TIERS", "D435NoiseParams", "apply_noise", "check_tier",
+           "disparity_to_depth", "stereo_geometry_masks"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,7 @@ class D435NoiseParams:
             raise ConfigError(f"D435NoiseParams.max_range_m must be positive, got {self.max_range_m!r}")
 
 
-def _ideal(depth: np.ndarray, sensor: SensorModel, rng: np.random.Generator, params: D435NoiseParams):
+def _ideal(depth: np.ndarray, sensor: SensorModel, rng: np.random.Generator, params: D435NoiseParams, material=None):
     return depth.copy()
 
 
@@ -196,7 +199,7 @@ def _lateral_jitter(
     return out, extra_var
 
 
-def _fast(depth: np.ndarray, sensor: SensorModel, rng: np.random.Generator, params: D435NoiseParams):
+def _fast(depth: np.ndarray, sensor: SensorModel, rng: np.random.Generator, params: D435NoiseParams, material=None):
     # Which pixels the stereo pair cannot see at all is geometry: decide it on the clean depth.
     band, occluded = stereo_geometry_masks(depth, sensor, occlusion=params.occlusion_holes)
     invalid = band | occluded
@@ -226,11 +229,25 @@ def _fast(depth: np.ndarray, sensor: SensorModel, rng: np.random.Generator, para
         d /= q
         np.round(d, out=d)
         d *= q
+    return disparity_to_depth(d, valid & ~invalid, sensor, params, quantise_disparity=False)
+
+
+def disparity_to_depth(
+    d: np.ndarray, valid: np.ndarray, sensor: SensorModel, params: D435NoiseParams, quantise_disparity: bool = True
+) -> np.ndarray:
+    """Depth (m, 0 = no return) from a noisy disparity image ``d`` (stereo px) where ``valid``: the
+    disparity quantised to ``params.disparity_quant_px`` (unless ``quantise_disparity`` is False, i.e.
+    done already), Min-Z (d <= max_disparity_px) and range cut, depth rounded to ``params.depth_quant_m``."""
+    if quantise_disparity and params.disparity_quant_px > 0:
+        q = np.float32(params.disparity_quant_px)
+        d = d / q
+        np.round(d, out=d)
+        d *= q
+    fb = np.float32(sensor.stereo_focal_px * sensor.baseline_m)
     # d > d_max is nearer than Min-Z = f B / d_max; d <= 0 is beyond any range.
-    valid &= d > 0
+    valid = valid & (d > 0)
     valid &= d <= np.float32(sensor.max_disparity_px)
-    valid &= ~invalid
-    out = np.zeros_like(depth)
+    out = np.zeros_like(d)
     np.divide(fb, d, out=out, where=valid)
     if params.depth_quant_m > 0:
         qz = np.float32(params.depth_quant_m)
@@ -241,7 +258,37 @@ def _fast(depth: np.ndarray, sensor: SensorModel, rng: np.random.Generator, para
     return out
 
 
-_TIERS: MappingProxyType[str, Callable] = MappingProxyType({"ideal": _ideal, "fast": _fast})
+def _correlated_tier(unit: str) -> Callable:
+    """The ``fast_correlated`` model for one D435 unit preset (``correlated.D435_UNITS``), imported on use."""
+
+    def tier(depth, sensor, rng, params, material=None):
+        from grasp_bench.sensors.correlated import D435_UNITS, correlated_noise
+
+        return correlated_noise(depth, sensor, rng, params, D435_UNITS[unit], material)
+
+    return tier
+
+
+def _stereo(depth, sensor, rng, params, material=None):
+    raise ConfigError(
+        "the 'stereo' tier renders its own IR images from the scene, so it cannot be applied to a depth "
+        "image; capture with D435Camera(noise_tier='stereo') (grasp_bench.sensors.stereo)"
+    )
+
+
+_TIERS: MappingProxyType[str, Callable] = MappingProxyType({
+    "ideal": _ideal,
+    "fast": _fast,
+    # Issue 17: smooth error, per-material holes, and the noise level of a named unit.
+    "fast_correlated": _correlated_tier("anygrasp_sample"),
+    "fast_correlated_noisy": _correlated_tier("noisy_unit"),
+    "stereo": _stereo,
+})
+
+SCENE_TIERS: frozenset[str] = frozenset({"stereo"})
+"""Tiers that render the scene themselves (D435Camera handles them) instead of noising a depth image."""
+MATERIAL_TIERS: frozenset[str] = frozenset({"fast_correlated", "fast_correlated_noisy", "stereo"})
+"""Tiers that read the per-pixel IR material (``materials``)."""
 
 NOISE_TIERS: tuple[str, ...] = tuple(_TIERS)
 """Names accepted by :func:`apply_noise`."""
@@ -259,9 +306,12 @@ def apply_noise(
     tier: str,
     rng: np.random.Generator,
     params: D435NoiseParams = D435NoiseParams(),
+    material: np.ndarray | None = None,
 ) -> np.ndarray:
     """The depth image ``sensor_model`` would report for the ideal ``depth`` (H x W metres, 0 = no return),
-    under noise tier ``tier``. Returns a new float32 array; 0 stays "no return"."""
+    under noise tier ``tier``. Returns a new float32 array; 0 stays "no return". ``material``: H x W uint8
+    index into ``materials.IR_MATERIAL_NAMES`` (the tiers in :data:`MATERIAL_TIERS` read it; None: all
+    matte)."""
     check_tier(tier)
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(
@@ -277,4 +327,9 @@ def apply_noise(
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     if not np.all(np.isfinite(depth)) or np.any(depth < 0):
         raise ConfigError("depth must be finite and >= 0 (0 = no return); replace inf/NaN misses with 0")
-    return _TIERS[tier](depth, sensor_model, rng, params)
+    if material is not None:
+        material = np.asarray(material)
+        if material.shape != depth.shape or material.dtype != np.uint8:
+            raise ConfigError(f"material must be an H x W uint8 index map like the depth {depth.shape}, got "
+                              f"{material.dtype} {material.shape}; build it with materials.material_index_map")
+    return _TIERS[tier](depth, sensor_model, rng, params, material)

@@ -47,6 +47,9 @@ class MeshInstance:
     """Value written into the segmentation image where this body is hit (>= 0)."""
     rgb: tuple[int, int, int] = (180, 180, 180)
     """Base colour, 0-255 per channel."""
+    ir_material: str | None = None
+    """IR material class (``materials.IR_MATERIAL_NAMES``) for the tiers that read one; None: guessed from
+    ``rgb`` (``materials.material_from_rgb``)."""
 
 
 @dataclass(frozen=True, eq=False)
