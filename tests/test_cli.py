@@ -143,3 +143,140 @@ def test_scene_refuses_a_negative_seed_as_a_usage_error(tmp_path, capsys):
     assert exc.value.code == 2
     assert "--seed must be an int >= 0" in capsys.readouterr().err
     assert not out.exists()
+
+
+# -- issue 14: help, progress, noise, interrupts, show, provenance ------------------------------------
+def _help(argv, capsys) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--help"])
+    assert exc.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_help_opens_with_what_the_tool_is_and_lists_choices_and_defaults(capsys):
+    from grasp_bench.sensors.noise import NOISE_TIERS
+
+    noise = f"{', '.join(NOISE_TIERS)} (default: fast)"
+    top = _help([], capsys)
+    assert "closed-loop grasp benchmark" in top and "``" not in top
+    evaluate = " ".join(_help(["evaluate"], capsys).split())
+    for listed in ("antipodal, economicgrasp, finegrasp, gsnet, labels, oracle, random", "`neural` extra",
+                   "delicate, pile (default: delicate)", noise,
+                   "d435_848x480, graspnet_1280x720 (default: d435_848x480)", "arm, floating (default: arm)",
+                   "pybullet (default: pybullet)", "(default: 0)"):
+        assert listed in evaluate, listed
+    scene = " ".join(_help(["scene"], capsys).split())
+    assert "delicate, pile (default: delicate)" in scene and noise in scene
+
+
+def test_progress_is_one_line_per_episode_without_a_terminal():
+    import io
+
+    from grasp_bench.cli.console import EpisodeProgress
+
+    stream = io.StringIO()
+    progress = EpisodeProgress(2, "random on delicate", stream=stream, tty=False)
+    attempt = {"scene": 0, "seed": 0, "attempt": 0, "outcome": "success"}
+    episode = {"scene": 0, "seed": 0, "successes": 1, "attempts": 1, "end_reason": "cleared"}
+    progress.on_attempt(attempt)
+    progress.on_episode(episode)
+    progress.on_episode({**episode, "scene": 1})
+    progress.close()
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("[1/2] random on delicate: scene 0 seed 0: 1/1 successes, cleared")
+    assert lines[1].startswith("[2/2]")
+    quiet = io.StringIO()
+    EpisodeProgress(2, "x", stream=quiet, tty=False, quiet=True).on_episode(episode)
+    assert quiet.getvalue() == ""
+
+
+def test_evaluate_without_a_terminal_prints_episode_lines_and_no_pybullet_banner(tmp_path):
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "grasp_bench.cli", "evaluate", "--policy", "random", "--scenes", "0",
+                           "--set", "protocol.max_attempts=1", "--out", str(out)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "argv[0]=" not in done.stdout and "pybullet build time" not in done.stdout + done.stderr
+    assert "| delicate-0 |" in done.stdout
+    assert "[1/1] random on delicate: scene 0 seed 0: " in done.stderr
+    versions = json.loads((out / "summary.json").read_text())["versions"]
+    assert versions["build"].startswith(versions["grasp_bench"] + "+src.")
+
+
+def test_the_banner_filter_keeps_every_other_line(capfd):
+    import os
+
+    from grasp_bench.cli.console import pybullet_banner_filtered
+
+    with pybullet_banner_filtered():
+        os.write(1, b"kept 1\nargv[0]=\npybullet build time: today\nkept 2\n")
+        os.write(1, b"argv[0]=\nkept 3")  # a last line without its newline still comes through
+    assert capfd.readouterr().out == "kept 1\nkept 2\nkept 3"
+
+
+def test_the_build_id_names_the_sources():
+    from grasp_bench.protocol.provenance import build_id, package_version, source_hash
+
+    assert build_id() == f"{package_version('grasp-bench')}+src.{source_hash()}"
+    assert len(source_hash()) == 12 and int(source_hash(), 16) >= 0
+
+
+def _one_seed_copy(src, dst, seed):
+    """A copy of a committed result folder keeping one seed's rows (a run of that seed alone)."""
+    import shutil
+
+    shutil.copytree(src, dst)
+    rows = [json.loads(line) for line in (dst / "episodes.jsonl").read_text().splitlines()]
+    (dst / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows if r.get("seed", seed) == seed))
+    summary = json.loads((dst / "summary.json").read_text())
+    summary["config"]["seeds"] = [seed]
+    (dst / "summary.json").write_text(json.dumps(summary))
+    return dst
+
+
+def test_show_labels_each_column_with_its_own_seeds(tmp_path, capsys):
+    from pathlib import Path
+
+    results = Path(__file__).resolve().parents[1] / "results" / "delicate"
+    seed0 = _one_seed_copy(results / "antipodal", tmp_path / "ap0", 0)
+    assert main(["show", str(results / "oracle"), str(seed0)]) == 0
+    printed = capsys.readouterr().out
+    assert "| scene | oracle (seeds 0-4) | antipodal (seeds 0) |" in printed
+    assert f"- `antipodal (seeds 0)` ({seed0}): suite delicate, scenes all, seeds 0," in printed
+    assert "different suites, scenes, seeds or settings" in printed
+    assert main(["show", str(results / "oracle"), str(results / "antipodal")]) == 0
+    same = capsys.readouterr().out
+    assert "| scene | oracle | antipodal |" in same and "different suites" not in same
+
+
+def test_ctrl_c_stops_dataset_make_and_its_workers_within_seconds(tmp_path):
+    import os
+    import signal
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "data"
+    proc = subprocess.Popen([sys.executable, "-m", "grasp_bench.cli", "dataset", "make", "--out", str(out), "--scenes",
+                             "2", "--views", "1", "--jobs", "2", "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    def workers() -> list[str]:  # the pool's spawn workers (not the multiprocessing resource tracker)
+        children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        return [c for c in children if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="replace")]
+
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(workers()) < 2:
+        time.sleep(0.5)
+    time.sleep(3)  # let them start on the labels
+    started = workers()
+    assert len(started) == 2, "the pool's workers never started"
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
+    try:
+        _, err = proc.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("dataset make still running 15 s after Ctrl-C")
+    assert time.monotonic() - t0 < 5 and proc.returncode == 130, err
+    assert "rerun the same command to continue" in err and "Traceback" not in err
+    assert not [w for w in started if os.path.exists(f"/proc/{w}")], "workers left running"
+    assert not list(out.glob("labels/*.npz")) or all(p.stat().st_size > 0 for p in out.glob("labels/*.npz"))

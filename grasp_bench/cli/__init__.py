@@ -1,6 +1,7 @@
 """`grasp-bench`: the command line. The only place that prints or chooses exit codes.
 
-``args`` builds the flags shared by ``evaluate`` and ``compare``; ``compare`` is that subcommand.
+``args`` builds the flags shared by ``evaluate`` and ``compare``; ``compare`` is that subcommand;
+``console`` the progress and the filtering of libraries' noise; ``interrupt`` the Ctrl-C handling.
 """
 
 from __future__ import annotations
@@ -10,13 +11,32 @@ import json
 import logging
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
-from grasp_bench.cli.args import add_config_arguments, add_run_arguments, config_from_args, parse_seeds
+from grasp_bench.cli.args import (add_config_arguments, add_run_arguments, choices_text, config_from_args,
+                                  parse_seeds)
+from grasp_bench.cli.console import EpisodeProgress, pybullet_banner_filtered, quiet_torch_logs
+from grasp_bench.cli.interrupt import children_stopped_on_interrupt
 from grasp_bench.config import BenchConfig, flatten
 from grasp_bench.errors import GraspBenchError
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
+
+DESCRIPTION = ("A closed-loop grasp benchmark: a simulated FR3 + Franka Hand clears tables of small objects seen "
+               "through a D435-like depth camera; every grasp is judged physically. "
+               "Start with `grasp-bench evaluate --policy antipodal --out out/antipodal`.")
+
+_INTERRUPTED = {
+    "evaluate": "rows written so far are kept (rerun with --resume)",
+    "compare": "rows written so far are kept (rerun with --resume)",
+    "dataset": "finished scenes and object labels are kept (rerun the same command to continue)",
+    "train": "checkpoints saved so far are kept (rerun with --resume to continue)",
+}
+"""What a Ctrl-C leaves behind, by command."""
+
+NEURAL_POLICIES = ("gsnet", "economicgrasp", "finegrasp")
+"""Policies on the spconv backbone (the ``neural`` extra)."""
 
 
 def _policy_args(pairs: list[str]) -> dict[str, str]:
@@ -68,9 +88,43 @@ def cmd_list(args) -> int:
     return EXIT_OK
 
 
-def cmd_evaluate(args) -> int:
-    from tqdm import tqdm
+@dataclass(frozen=True)
+class _QuietPolicySpec:
+    """A PolicySpec built in the policy's worker after torch's ``is_fx_tracing`` warning is silenced there
+    (the worker is a fresh process: the CLI's logging settings do not reach it)."""
 
+    spec: object
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def __call__(self):
+        quiet_torch_logs()
+        return self.spec()
+
+
+def _planned_episodes(config, out: Path, resume: bool) -> tuple[int, int]:
+    """(episodes the run will play, episodes already in ``out`` that --resume keeps), for the progress."""
+    from grasp_bench.protocol.runner import EPISODES_FILE, read_rows
+    from grasp_bench.scene.suites import get_suite
+
+    if config.scenes is not None:
+        scenes = set(config.scenes)
+    else:
+        scenes = {0} if config.suite == "pile" else set(range(len(get_suite(config.suite).scenes)))
+    planned = {(scene, seed) for scene in scenes for seed in config.seeds}
+    done = 0
+    if resume and (out / EPISODES_FILE).is_file():
+        try:
+            done = len({(r["scene"], r["seed"]) for r in read_rows(out / EPISODES_FILE) if r.get("kind") == "episode"}
+                       & planned)
+        except (GraspBenchError, KeyError, OSError):
+            done = 0  # run_suite reports a damaged file itself
+    return len(planned) - done, done
+
+
+def cmd_evaluate(args) -> int:
     from grasp_bench.protocol.runner import RunConfig, render_markdown, run_suite
     from grasp_bench.protocol.worker import PolicySpec
 
@@ -82,40 +136,99 @@ def cmd_evaluate(args) -> int:
         check_checkpoint_path(checkpoint)
     bench = config_from_args(args)  # settings are checked before a policy loads its weights
     # built in a worker process by run_suite, which can then stop a plan() past --plan-timeout
-    policy = PolicySpec(args.policy, options, str(checkpoint) if checkpoint else None)
+    policy = _QuietPolicySpec(PolicySpec(args.policy, options, str(checkpoint) if checkpoint else None))
     config = RunConfig(
         policy=args.policy, seeds=args.seeds, scenes=tuple(args.scenes) if args.scenes is not None else None,
         policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench,
     )
-    bar = tqdm(desc=f"{args.policy} on {config.suite}", unit="attempt", disable=args.quiet or not sys.stderr.isatty())
-    successes = [0]
-
-    def on_attempt(row: dict) -> None:
-        successes[0] += row["outcome"] == "success"
-        bar.update(1)
-        bar.set_postfix_str(f"scene {row['scene']} seed {row['seed']}: {row['outcome']}, {successes[0]} ok")
-
+    total, _ = _planned_episodes(config, Path(args.out), args.resume)
+    progress = EpisodeProgress(total, f"{args.policy} on {config.suite}", quiet=args.quiet)
     try:
-        summary = run_suite(policy, config, Path(args.out), resume=args.resume, overwrite=args.overwrite, on_attempt=on_attempt)
+        if args.jobs != 1:  # episodes across worker processes; the same rows, in the same order
+            from functools import partial
+
+            from grasp_bench.protocol.jobs import run_suite_jobs
+
+            run_suite = partial(run_suite_jobs, jobs=args.jobs)
+        summary = run_suite(policy, config, Path(args.out), resume=args.resume, overwrite=args.overwrite,
+                            on_attempt=progress.on_attempt, on_episode=progress.on_episode)
     finally:
-        bar.close()
+        progress.close()
     print(render_markdown([(args.policy, summary)]))
     print(f"results in {args.out}/ (episodes.jsonl, summary.json, summary.md)")
     return EXIT_OK
 
 
+_SETUP_KEYS = ("suite", "noise", "camera", "executor_mode", "backend")
+
+
+def _span(values) -> str:
+    """Sorted ints as ranges: [0, 1, 2, 4] -> "0-2, 4"."""
+    values, parts = sorted(set(values)), []
+    for v in values:
+        if parts and v == parts[-1][1] + 1:
+            parts[-1][1] = v
+        else:
+            parts.append([v, v])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in parts)
+
+
+def _setup(summary: dict) -> dict[str, str]:
+    """What a result folder ran: suite, scenes, seeds and the settings shown with them."""
+    from grasp_bench.config import SHORTHANDS, recorded_settings
+
+    config = summary["config"]
+    settings = recorded_settings(config)
+    setup = {"suite": str(settings[SHORTHANDS["suite"]]),
+             "scenes": "all" if config.get("scenes") is None else _span(config["scenes"]),
+             "seeds": _span(config["seeds"])}
+    setup.update({key.split("_")[0]: str(settings[SHORTHANDS[key]]) for key in _SETUP_KEYS[1:]})
+    defaults = flatten(BenchConfig())
+    changed = [f"{k}={v}" for k, v in recorded_settings(config, fill_defaults=False).items()
+               if defaults.get(k) != v and k not in SHORTHANDS.values()]
+    setup["other settings"] = ", ".join(changed) or "defaults"
+    return setup
+
+
+def render_columns(columns: list[tuple[str, str, dict]]) -> str:
+    """``show``'s Markdown: one line per column naming its own folder, suite, scenes, seeds and settings
+    (columns may differ), then the results table and the outcome counts."""
+    from grasp_bench.protocol.tables import outcome_table, results_table
+
+    setups = [_setup(summary) for _, _, summary in columns]
+    differing = [k for k in ("suite", "scenes", "seeds") if len({s[k] for s in setups}) > 1]
+    labels = []
+    for (label, _, _), setup in zip(columns, setups):
+        if differing:  # the table's own header says which run each column is
+            label += " (" + "; ".join(f"{k} {setup[k]}" for k in differing) + ")"
+        labels.append(label)
+    lines = ["Columns:", ""]
+    for label, (_, path, summary), setup in zip(labels, columns, setups):
+        made = summary.get("versions", {})
+        lines.append(f"- `{label}` ({path}): " + ", ".join(f"{k} {v}" for k, v in setup.items())
+                     + f"; grasp-bench {made.get('grasp_bench')}"
+                     + (f" ({made['build']})" if made.get("build") else "")
+                     + f", object set sha256 {(summary.get('object_set') or {}).get('content_hash', '')[:12]}.")
+    if len({tuple(s.items()) for s in setups}) > 1:
+        lines += ["", "Note: the columns were run on different suites, scenes, seeds or settings; compare cells "
+                      "only where their setups agree."]
+    pairs = [(label, summary["metrics"]) for label, (_, _, summary) in zip(labels, columns)]
+    return "\n".join(lines) + "\n\n" + results_table(pairs) + "\nAttempt outcomes:\n\n" + outcome_table(pairs)
+
+
 def cmd_show(args) -> int:
-    from grasp_bench.protocol.runner import load_summary, render_markdown
+    from grasp_bench.protocol.runner import load_summary
 
     columns = []
     for path in args.results:
         summary = load_summary(Path(path))
         label = summary["config"]["policy"]
-        columns.append((label if all(label != c[0] for c in columns) else f"{label} ({path})", summary))
+        label = label if all(label != c[0] for c in columns) else f"{label} ({path})"
+        columns.append((label, path, summary))
     if args.json:
-        print(json.dumps({label: s["metrics"] for label, s in columns}, indent=2))
+        print(json.dumps({label: s["metrics"] for label, _, s in columns}, indent=2))
     else:
-        print(render_markdown(columns))
+        print(render_columns(columns))
     return EXIT_OK
 
 
@@ -148,32 +261,38 @@ def cmd_checkpoint_score(args) -> int:
 
 # -- parser ----------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="grasp-bench", description=__doc__.splitlines()[0].split(": ", 1)[1])
+    parser = argparse.ArgumentParser(prog="grasp-bench", description=DESCRIPTION)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress of the library")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("scene", help="build one scene and write what the camera sees (spec, depth, RGB, preview)")
     defaults = flatten(BenchConfig())
-    p.add_argument("--suite", help=f"a fixed suite (default: {defaults['scene.suite']})")
+    p.add_argument("--suite", help=f"a fixed suite: {choices_text('suite')} (default: {defaults['scene.suite']})")
     p.add_argument("--scene", type=int, default=0, help="scene index in the suite (0-based)")
     p.add_argument("--seed", type=_seed_value, default=0, help="evaluation seed, an int >= 0 (0 = the canonical layout)")
-    p.add_argument("--noise", help=f"sensor noise tier: ideal, fast (default: {defaults['sensor.noise']})")
-    p.add_argument("--camera", help=f"d435_848x480 or graspnet_1280x720 (default: {defaults['sensor.camera']})")
+    p.add_argument("--noise", help=f"sensor noise tier: {choices_text('noise')} (default: {defaults['sensor.noise']})")
+    p.add_argument("--camera", help=f"camera preset: {choices_text('camera')} (default: {defaults['sensor.camera']})")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("evaluate", help="run a policy on a suite and write episodes.jsonl, summary.json, summary.md")
-    p.add_argument("--policy", required=True)
-    p.add_argument("--policy-arg", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--checkpoint")
+    p.add_argument("--policy", required=True, metavar="NAME",
+                   help=f"a registered policy: {choices_text('policy')} (`grasp-bench list` names plug-ins too; "
+                        f"{', '.join(NEURAL_POLICIES)} need the `neural` extra and --checkpoint)")
+    p.add_argument("--policy-arg", action="append", default=[], metavar="KEY=VALUE",
+                   help="an option of the policy, e.g. num_samples=800 (repeatable)")
+    p.add_argument("--checkpoint", help="weights of a neural policy (.tar or .safetensors)")
     p.add_argument("--scenes", type=int, nargs="+", help="scene indices (default: all)")
-    p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4")
+    p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4 (default: 0)")
     add_config_arguments(p)
     add_run_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out (refused if its arguments differ)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="play episodes in N worker processes (rows as a serial run's, in its order; default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out (the old files move to NAME.old once the new run starts)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress (otherwise a bar on a terminal, one line per episode on stderr elsewhere)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("checkpoint", help="inspect a neural-policy checkpoint before spending a CI job on it")
@@ -206,8 +325,6 @@ def build_parser() -> argparse.ArgumentParser:
     from grasp_bench.cli.simgraspnet import add_dataset_parser, add_train_parser
     add_dataset_parser(sub)
     add_train_parser(sub)
-    from grasp_bench.cli.sensor_stats import add_sensor_stats_parser
-    add_sensor_stats_parser(sub)
     return parser
 
 
@@ -224,8 +341,10 @@ def main(argv: list[str] | None = None) -> int:
         except argparse.ArgumentTypeError as exc:
             parser.error(str(exc))
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    quiet_torch_logs()
     try:
-        return args.func(args)
+        with children_stopped_on_interrupt(), pybullet_banner_filtered():
+            return args.func(args)
     except argparse.ArgumentTypeError as exc:
         print(f"grasp-bench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -233,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"grasp-bench: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
-        print("grasp-bench: interrupted; rows written so far are kept (rerun with --resume)", file=sys.stderr)
+        print(f"grasp-bench: interrupted; {_INTERRUPTED.get(args.command, 'nothing half-written is kept')}",
+              file=sys.stderr)
         return 130
 

@@ -18,6 +18,34 @@ _FLAG_ALIASES = {"executor_mode": ("--executor",), "grip_force_n": ("--grip-forc
 RUN_FLAGS = {"plan_timeout": "protocol.plan_timeout_s"}
 
 
+def choices_text(name: str) -> str:
+    """The accepted values of a setting or of ``--policy``, comma-separated, read from where they are
+    defined (the library checks them; the help only lists them)."""
+    if name == "policy":
+        from grasp_bench.policies.registry import available_policies
+
+        values = tuple(available_policies())
+    elif name == "suite":
+        from grasp_bench.scene.suites import SUITES
+
+        values = (*sorted(SUITES), "pile")
+    elif name == "noise":
+        from grasp_bench.sensors.noise import NOISE_TIERS as values
+    elif name == "camera":
+        from grasp_bench.sensors.intrinsics import INTRINSICS_PRESETS as values
+    elif name == "backend":
+        from grasp_bench.sim.config import BACKENDS as values
+    elif name == "executor_mode":
+        from grasp_bench.robot.config import MODES as values
+    else:
+        raise KeyError(name)
+    return ", ".join(values)
+
+
+_CHOICES = ("suite", "noise", "camera", "backend", "executor_mode")
+"""Shorthand settings whose help lists their accepted values."""
+
+
 def parse_seeds(text: list[str]) -> tuple[int, ...]:
     """Seeds as "0 1 2", "0,1,2" or a range "0-4"; raises ArgumentTypeError on anything else."""
     seeds: list[int] = []
@@ -46,8 +74,9 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = flatten(BenchConfig())
     for name, path in SHORTHANDS.items():
         flags = ("--" + name.replace("_", "-"), *_FLAG_ALIASES.get(name, ()))
+        listed = f": {choices_text(name)}" if name in _CHOICES else ""
         parser.add_argument(*flags, dest=f"config_{name}", default=None, metavar="VALUE",
-                            help=f"{path} (default: {defaults[path]})")
+                            help=f"{path}{listed} (default: {defaults[path]})")
     parser.add_argument("--set", dest="config_set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                         help="any setting of the config tree, e.g. executor.lift_height_m=0.15 (repeatable)")
 

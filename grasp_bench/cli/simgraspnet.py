@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from grasp_bench.cli.args import choices_text
+
 
 def _cmd_dataset_make(args) -> int:
     from grasp_bench.simgraspnet.labels import LabelConfig
@@ -33,7 +35,7 @@ def add_dataset_parser(subparsers) -> argparse.ArgumentParser:
     m.add_argument("--seed", type=int, default=0, help="seed of scene 0")
     m.add_argument("--object-set", default="delicate")
     m.add_argument("--objects", type=int, default=5, help="objects per pile")
-    m.add_argument("--noise", default="fast", help="depth noise tier (ideal, fast)")
+    m.add_argument("--noise", default="fast", help=f"depth noise tier: {choices_text('noise')} (default: fast)")
     m.add_argument("--label-points", type=int, default=512, help="label points per object")
     m.add_argument("--tripod-views", type=float, default=0.0,
                    help="share of the views drawn around the benchmark tripod (0-1; the rest on the quarter sphere)")

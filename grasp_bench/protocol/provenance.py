@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.metadata
 import subprocess
@@ -27,6 +28,34 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
+@functools.lru_cache(maxsize=1)
+def source_hash() -> str:
+    """sha256 (12 hex digits) of grasp_bench's Python sources and its policies', keyed by their path in the
+    package: the same code hashes the same in a checkout (policies/ at the top) and in an installed wheel
+    (policies/ mapped into grasp_bench/), so a result made without ``.git`` still names its build."""
+    import grasp_bench
+    import grasp_bench.policies
+
+    roots = {"": Path(grasp_bench.__file__).parent, "policies/": Path(grasp_bench.policies.__file__).parent}
+    files: dict[str, Path] = {}
+    for prefix, root in roots.items():
+        for path in root.rglob("*.py"):
+            rel = path.relative_to(root).as_posix()
+            if prefix == "" and rel.startswith("policies/"):
+                continue  # a wheel's copy of policies/, read under its own prefix
+            if "__pycache__" not in rel:
+                files[prefix + rel] = path
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name].read_bytes() + b"\0")
+    return h.hexdigest()[:12]
+
+
+def build_id() -> str:
+    """The package version and the sources' hash, e.g. ``0.1.0+src.3f2a9c1b0d4e``."""
+    return f"{package_version('grasp-bench')}+src.{source_hash()}"
+
+
 def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -43,4 +72,5 @@ def versions() -> dict:
         "torch": package_version("torch"),
         "open3d": package_version("open3d"),
         "git_commit": git_commit(),
+        "build": build_id(),
     }

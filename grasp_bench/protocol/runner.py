@@ -280,6 +280,7 @@ def run_suite(
     resume: bool = False,
     overwrite: bool = False,
     on_attempt: Callable[[dict], None] | None = None,
+    on_episode: Callable[[dict], None] | None = None,
 ) -> dict:
     """Evaluate ``policy`` on every (scene, seed) of ``config``; returns the summary dict.
 
@@ -292,7 +293,8 @@ def run_suite(
     when the folder holds a run with other settings, policy, checkpoint, seeds or scenes);
     ``overwrite`` starts afresh, moving the old files aside once the new run has started. Without
     either, an existing result folder is an error. A run that fails before its first row leaves
-    ``out_dir`` untouched.
+    ``out_dir`` untouched. ``on_attempt`` and ``on_episode`` receive each attempt's and each episode's
+    row once it is written (the CLI's progress).
     """
     out_dir = Path(out_dir)
     scenes = _suite_scenes(config)
@@ -311,8 +313,9 @@ def run_suite(
                     continue
                 for row in run_episode(env, policy, config, scene, seed):
                     writer.write(row)
-                    if on_attempt is not None and row["kind"] == "attempt":
-                        on_attempt(row)
+                    callback = on_attempt if row["kind"] == "attempt" else on_episode
+                    if callback is not None:
+                        callback(row)
     finally:
         writer.close()
         env.close()
