@@ -43,7 +43,7 @@ class D435UnitNoise:
     name: str
     """What the preset models."""
     subpixel_px: float
-    """Total disparity error std, px (Intel: RMS_z = z^2 s / (f B))."""
+    """Raw std of the disparity error, px, before any plane fit (Intel: RMS_z = z^2 s / (f B))."""
     correlated_share: float = 0.7
     """Share of the disparity error variance in the smooth part, 0-1."""
     correlation_length_px: float = 12.0
@@ -63,16 +63,21 @@ class D435UnitNoise:
                 raise ConfigError(f"D435UnitNoise.{name} must be positive, got {value!r}")
 
 
+# Intel's subpixel figures are plane-fit RMS (the Depth Quality Tool fits a plane, then takes the RMS), and
+# a fit absorbs part of a smooth error: with the default share and length, a 40 x 40 px quadratic fit
+# (research/depth_sim.md §5's method, sensors/fidelity.py) keeps 0.81 of the raw std (measured in
+# results/sensor_fidelity.md). Each preset's raw std is its quoted figure / 0.81.
+_FIT_KEEPS = 0.81
 D435_UNITS = MappingProxyType({
     # librealsense#3904 (agrunnet, Intel): subpixel "could in principle be as low as 0.032".
-    "best_case": D435UnitNoise("best_case", subpixel_px=0.032),
+    "best_case": D435UnitNoise("best_case", subpixel_px=round(0.032 / _FIT_KEEPS, 3)),
     # Intel's stated typical subpixel, ~0.08 (librealsense#3904; Intel tuning guide).
-    "intel_typical": D435UnitNoise("intel_typical", subpixel_px=0.08),
+    "intel_typical": D435UnitNoise("intel_typical", subpixel_px=round(0.08 / _FIT_KEEPS, 3)),
     # The real AnyGrasp RealSense frames of research/depth_sim.md §5 fit s_eff ~ 0.09-0.10.
-    "anygrasp_sample": D435UnitNoise("anygrasp_sample", subpixel_px=0.095),
+    "anygrasp_sample": D435UnitNoise("anygrasp_sample", subpixel_px=round(0.095 / _FIT_KEEPS, 3)),
     # Issue 17: another real D435 frame at ~0.5 m is "well above" the AnyGrasp sample; no number was
     # given, so this is a stress setting (twice Intel's typical), not a measurement.
-    "noisy_unit": D435UnitNoise("noisy_unit", subpixel_px=0.16),
+    "noisy_unit": D435UnitNoise("noisy_unit", subpixel_px=round(0.16 / _FIT_KEEPS, 3)),
 })
 """Unit presets by name."""
 

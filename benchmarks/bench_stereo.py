@@ -1,0 +1,95 @@
+"""Time the `stereo` sensor tier (ray-cast IR pair, dot pattern, OpenCV SGBM) and the correlated tiers.
+
+    python benchmarks/bench_stereo.py [--repeats 7] [--out results/bench_stereo.json]
+
+Same tabletop scene as bench_camera.py (a table and 6 boxes / cylinders from the default tripod). A stereo
+frame is timed whole (left render + right render + projector shadow render + both IR images + SGBM +
+conversion) and by stage. 1280x720 is timed on an IR-frame model of that mode (fx 640.3, realsense-ros
+#2788), since the stereo tier renders in the IR imager's own frame. Budget (DESIGN.md): one `stereo`
+frame <= 0.3 s at 848x480 on the 2-core CPU box; `fast` <= 60 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_camera import cpu_name, tabletop_scene, timed  # noqa: E402
+
+from grasp_bench.observation import CameraIntrinsics  # noqa: E402
+from grasp_bench.sensors.camera import D435Camera  # noqa: E402
+from grasp_bench.sensors.intrinsics import SensorModel, sensor_model_preset  # noqa: E402
+from grasp_bench.sensors.noise import apply_noise, disparity_to_depth  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+# The D435's 1280x720 IR mode: fx ~ 640.3, principal point near the centre (realsense-ros#2788).
+IR_1280x720 = SensorModel(
+    intrinsics=CameraIntrinsics(width=1280, height=720, fx=640.3, fy=640.3, cx=639.2, cy=359.5),
+    stereo_focal_px=640.3,
+)
+
+
+def stage_times(camera: D435Camera, scene, repeats: int) -> dict:
+    rig = camera._stereo()
+    T = camera.T_world_camera
+    left = camera._renderer.render(scene, camera.intrinsics, T)
+    rng = np.random.default_rng(0)
+    ir = rig.render_ir(scene, left, T, rng)
+    disparity = rig.match(*ir)
+    return {
+        "render_left": timed(lambda: camera._renderer.render(scene, camera.intrinsics, T), repeats),
+        "render_right_and_projector_plus_ir_images": timed(lambda: rig.render_ir(scene, left, T, rng), repeats),
+        "sgbm_match": timed(lambda: rig.match(*ir), repeats),
+        "disparity_to_depth": timed(lambda: disparity_to_depth(disparity, disparity > 0, rig.sensor, rig.noise_params,
+                                                               quantise_disparity=False), repeats),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_stereo.json")
+    args = parser.parse_args()
+    import cv2
+
+    scene = tabletop_scene(6)
+    rows = []
+    for label, sensor in (("848x480", sensor_model_preset("d435_848x480")), ("1280x720", IR_1280x720)):
+        camera = D435Camera(sensor_model=sensor, noise_tier="stereo")
+        camera.capture(scene, np.random.default_rng(0))  # builds the pattern and the matcher once
+        row = {"resolution": label, "stereo_frame": timed(lambda: camera.capture(scene, np.random.default_rng(1)),
+                                                          args.repeats)}
+        row["stages"] = stage_times(camera, scene, args.repeats)
+        depth = camera._renderer.render(scene, camera.intrinsics, camera.T_world_camera).depth
+        for tier in ("fast", "fast_correlated"):
+            row[f"noise_{tier}"] = timed(lambda t=tier: apply_noise(depth, sensor, t, np.random.default_rng(2)),
+                                         args.repeats)
+        rows.append(row)
+    result = {
+        "benchmark": "bench_stereo",
+        "repeats": args.repeats,
+        "machine": {"cpu": cpu_name(), "cpu_count": os.cpu_count(),
+                    "load_average_1min_at_start": round(os.getloadavg()[0], 2), "python": platform.python_version(),
+                    "numpy": np.__version__, "opencv": cv2.__version__},
+        "budget_ms": {"stereo_848x480": 300, "fast_848x480": 60},
+        "rows": rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    for row in rows:
+        print(f"{row['resolution']}: stereo {row['stereo_frame']['median_ms']:.0f} ms "
+              f"(min {row['stereo_frame']['min_ms']:.0f}); fast {row['noise_fast']['median_ms']:.0f} ms, "
+              f"fast_correlated {row['noise_fast_correlated']['median_ms']:.0f} ms")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
