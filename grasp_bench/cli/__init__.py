@@ -325,6 +325,8 @@ def build_parser() -> argparse.ArgumentParser:
     from grasp_bench.cli.simgraspnet import add_dataset_parser, add_train_parser
     add_dataset_parser(sub)
     add_train_parser(sub)
+    from grasp_bench.cli.sensor_stats import add_sensor_stats_parser
+    add_sensor_stats_parser(sub)
     return parser
 
 
