@@ -44,9 +44,10 @@ def converged(result: "IKResult") -> np.ndarray:
     A first-round answer that converged is the iterate at which it converged, whatever else is in the
     batch (each problem stops on its own); one that only met the caller's tolerance is the last
     iterate, which depends on how long the rest of its batch kept the solver running."""
-    # Half the solver's tolerance: its own rotation error (a quaternion difference) and the geodesic
-    # angle measured here differ slightly, and a doubtful case only costs the caller a full solve.
-    return result.success & (result.pos_error_m < 0.5 * _SOLVER_TOL[0]) & (result.rot_error_rad < 0.5 * _SOLVER_TOL[1])
+    # 0.9 of the solver's tolerance: pytorch-kinematics measures the rotation as the angle of a
+    # quaternion difference, this module as a geodesic angle; both agree to ~1e-9 of the value, and a
+    # doubtful case only costs the caller a full solve.
+    return result.success & (result.pos_error_m < 0.9 * _SOLVER_TOL[0]) & (result.rot_error_rad < 0.9 * _SOLVER_TOL[1])
 
 
 @dataclass(frozen=True)
