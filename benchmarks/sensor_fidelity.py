@@ -142,6 +142,30 @@ def markdown(rows: list[dict], seeds: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def picture(scene, path: Path) -> None:
+    """One row per tier: the depth (grey, near = bright), its holes (red), and its error against the ideal
+    render (blue -3 mm ... red +3 mm), seed 0."""
+    from PIL import Image
+
+    ideal = D435Camera(noise_tier="ideal").capture(scene, np.random.default_rng(0)).depth
+    rows = []
+    for tier in TIERS[1:]:
+        depth = D435Camera(noise_tier=tier).capture(scene, np.random.default_rng(0)).depth
+        valid = depth > 0
+        grey = np.clip((1.0 - depth) / 0.6, 0, 1) * valid
+        shown = np.stack([grey] * 3, axis=-1)
+        holes = shown.copy()
+        holes[~valid & (ideal > 0)] = (1.0, 0.0, 0.0)
+        err = np.clip((depth - ideal) / 0.003, -1, 1)
+        both = valid & (ideal > 0)
+        error = np.ones(depth.shape + (3,)) * 0.5
+        error[both] = np.stack([0.5 + 0.5 * err, 0.5 - 0.5 * np.abs(err), 0.5 - 0.5 * err], axis=-1)[both]
+        error[~both] = 0.0
+        rows.append(np.concatenate([shown, holes, error], axis=1))
+    image = (np.concatenate(rows, axis=0) * 255).astype(np.uint8)
+    Image.fromarray(image[::2, ::2]).save(path, optimize=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=3)
@@ -152,7 +176,12 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps({"seeds": args.seeds, "real_quoted": REAL, "rows": rows},
                                                         indent=2) + "\n")
-    args.out.write_text(markdown(rows, args.seeds))
+    picture(scene, args.out.with_suffix(".png"))
+    text = markdown(rows, args.seeds)
+    text += ("\n![each tier, seed 0](sensor_fidelity.png)\n\n" + "Rows: " + ", ".join(f"`{t}`" for t in TIERS[1:])
+             + ". Columns: depth; its holes where the ideal render has a surface (red); its error against the ideal "
+               "render, -3 mm (blue) to +3 mm (red).\n")
+    args.out.write_text(text)
     print(args.out.read_text())
 
 

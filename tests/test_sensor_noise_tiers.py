@@ -250,3 +250,12 @@ def test_sensor_stats_command(tmp_path, capsys):
     assert stats["left_band_px"] == 12 and stats["neighbour_equal_fraction"] == 1.0
     assert stats["residual_autocorrelation"]["1"] is None  # a perfect plane has no error to correlate
     assert main(["sensor-stats", str(tmp_path / "missing.npy")]) == 1
+
+
+def test_a_used_stereo_camera_pickles_and_gives_the_same_frame(stereo_camera):
+    import pickle
+
+    scene = table_with_boxes("matte")
+    before = stereo_camera.capture(scene, np.random.default_rng(10)).depth  # caches pattern and matcher
+    copy = pickle.loads(pickle.dumps(stereo_camera))  # as sent to a Ray worker
+    np.testing.assert_array_equal(copy.capture(scene, np.random.default_rng(10)).depth, before)

@@ -81,6 +81,10 @@ class StereoParams:
     """Multiplicative IR noise std (SAPIEN: Gamma(shape 1333.33, scale 1/1333.33))."""
     thermal_std: float = 0.25
     """Additive IR noise std, grey levels (SAPIEN default)."""
+    sgbm_mode: str = "3way"
+    """OpenCV SGBM variant: "3way" (fast, parallel) or "hh" (full 8-path SGM, ~3x the matching time). On a
+    slanted plane at 0.5 m the disparity error std was 0.158 px with "3way" and 0.111 px with "hh", whose
+    whole-pixel locking is weaker (measured for issue 17; results/sensor_fidelity.md uses "3way")."""
     num_disparities: int = 128
     """SGBM search range, px (multiple of 16; the D4 searches 126 px)."""
     block_size: int = 7
@@ -108,6 +112,8 @@ class StereoParams:
                               f"{self.num_disparities!r}")
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise ConfigError(f"StereoParams.block_size must be odd and positive, got {self.block_size!r}")
+        if self.sgbm_mode not in ("3way", "hh"):
+            raise ConfigError(f"StereoParams.sgbm_mode must be '3way' or 'hh', got {self.sgbm_mode!r}")
         if self.median_px not in (1, 3, 5):
             raise ConfigError(f"StereoParams.median_px must be 1, 3 or 5, got {self.median_px!r}")
 
@@ -206,7 +212,8 @@ class StereoRig:
                 minDisparity=0, numDisparities=p.num_disparities, blockSize=p.block_size, P1=p.p1_per_px * area,
                 P2=p.p2_per_px * area, disp12MaxDiff=p.disp12_max_diff, preFilterCap=p.pre_filter_cap,
                 uniquenessRatio=p.uniqueness_ratio, speckleWindowSize=p.speckle_window,
-                speckleRange=p.speckle_range, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+                speckleRange=p.speckle_range,
+                mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY if p.sgbm_mode == "3way" else cv2.STEREO_SGBM_MODE_HH,
             )
         return self._cache.matcher
 
