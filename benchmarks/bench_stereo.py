@@ -68,6 +68,10 @@ def main() -> None:
         row = {"resolution": label, "stereo_frame": timed(lambda: camera.capture(scene, np.random.default_rng(1)),
                                                           args.repeats)}
         row["stages"] = stage_times(camera, scene, args.repeats)
+        # On a shared machine absolute times drift with the load; the frame in units of one left render
+        # (the same render bench_camera.py times) carries over between runs and machines better.
+        row["stereo_frame_over_render_left"] = round(
+            row["stereo_frame"]["median_ms"] / row["stages"]["render_left"]["median_ms"], 2)
         depth = camera._renderer.render(scene, camera.intrinsics, camera.T_world_camera).depth
         for tier in ("fast", "fast_correlated"):
             row[f"noise_{tier}"] = timed(lambda t=tier: apply_noise(depth, sensor, t, np.random.default_rng(2)),
