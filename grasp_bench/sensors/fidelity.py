@@ -137,9 +137,9 @@ def depth_statistics(depth: np.ndarray, segmentation: np.ndarray | None = None,
             pair = ok[:, :-lag] & ok[:, lag:]
             num += float(np.sum((res[:, :-lag] * res[:, lag:])[pair]))
             den += float(np.sum(res[ok] ** 2)) * pair.sum() / max(ok.sum(), 1)
-        # Residuals below a micrometre are rounding, not sensor error: no correlation to speak of.
+        # Residuals below 10 um are rounding and the quadratic's misfit, not sensor error: nothing to correlate.
         npix = sum(int(ok.sum()) for _, _, _, ok in fits)
-        autocorr[str(lag)] = round(num / den, 4) if npix and den / npix > 1e-12 else None
+        autocorr[str(lag)] = round(num / den, 4) if npix and den / npix > 1e-10 else None
 
     pair = valid[:, 1:] & valid[:, :-1]
     equal = (depth[:, 1:] == depth[:, :-1]) & pair
