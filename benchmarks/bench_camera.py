@@ -25,7 +25,7 @@ import trimesh
 from grasp_bench.sensors.camera import D435Camera
 from grasp_bench.sensors.intrinsics import INTRINSICS_PRESETS, sensor_model_preset
 from grasp_bench.sensors.mount import TripodMount
-from grasp_bench.sensors.noise import NOISE_TIERS, apply_noise
+from grasp_bench.sensors.noise import NOISE_TIERS, SCENE_TIERS, apply_noise
 from grasp_bench.sensors.raycast import MeshInstance, RaycastRenderer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -129,7 +129,8 @@ def main() -> None:
                     lambda: open3d_cast_only(scene, rays, T_world_camera), args.repeats  # noqa: B023
                 ),
             }
-            for tier in NOISE_TIERS:
+            # The scene tiers (stereo) render the scene themselves: bench_stereo.py times them.
+            for tier in (t for t in NOISE_TIERS if t not in SCENE_TIERS):
                 rng = np.random.default_rng(0)
                 row[f"noise_{tier}"] = timed(
                     lambda: apply_noise(frame.depth, sensor, tier, rng), args.repeats  # noqa: B023
