@@ -13,7 +13,7 @@ import re
 import sys
 from pathlib import Path
 
-from grasp_bench.cli.args import add_config_arguments
+from grasp_bench.cli.args import add_config_arguments, choices_text
 
 EXIT_OK, EXIT_WORSE, EXIT_CANNOT_COMPARE = 0, 1, 2
 
@@ -51,7 +51,8 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("results", nargs="*", help="result folders; the first is the baseline")
     p.add_argument("--policy", action=_PolicyAction, dest="policies", default=[], metavar="NAME",
-                   help="evaluate this policy first (repeatable; comes after any result folders)")
+                   help=f"evaluate this policy first (repeatable; comes after any result folders): "
+                        f"{choices_text('policy')}")
     p.add_argument("--checkpoint", action=_PolicyAction, dest="policies", metavar="PATH",
                    help="checkpoint of the preceding --policy")
     p.add_argument("--policy-arg", action=_PolicyAction, dest="policies", metavar="KEY=VALUE",
