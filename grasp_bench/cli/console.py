@@ -22,6 +22,8 @@ import sys
 import threading
 import time
 
+from grasp_bench.sim.quiet_import import import_pybullet_muted
+
 PYBULLET_NOISE = (b"argv[0]=", b"pybullet build time:")
 """Prefixes of the lines PyBullet's C code writes to stdout (``examples/pybullet/pybullet.c`` and
 ``SharedMemory/PhysicsDirect``); nothing of ours starts with them."""
@@ -80,7 +82,7 @@ def pybullet_banner_filtered():
     thread = threading.Thread(target=pump, name="stdout-filter", daemon=True)
     thread.start()
     try:
-        _import_pybullet_muted()
+        import_pybullet_muted()
         yield
     finally:
         with contextlib.suppress(Exception):
@@ -91,25 +93,6 @@ def pybullet_banner_filtered():
         if not thread.is_alive():
             os.close(read_end)
             os.close(saved)
-
-
-def _import_pybullet_muted() -> None:
-    """Import pybullet with fd 2 on /dev/null (its build-time banner); later imports print nothing."""
-    if "pybullet" in sys.modules:
-        return
-    with contextlib.suppress(Exception):
-        sys.stderr.flush()
-    saved = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        import pybullet  # noqa: F401
-    except ImportError:
-        pass  # the command that needs it reports it, with stderr back
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _write_all(fd: int, data: bytes) -> bool:
