@@ -70,7 +70,8 @@ def test_an_unknown_policy_in_the_workers_writes_nothing(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_lazy_ik_picks_the_candidate_and_joint_angles_of_the_full_filter():
+@pytest.mark.parametrize("count_all", [True, False])
+def test_lazy_ik_picks_the_candidate_and_joint_angles_of_the_full_filter(count_all):
     from grasp_bench.grasp import GraspSet
     from grasp_bench.robot.config import ExecutorConfig
     from grasp_bench.robot.description import load_fr3
@@ -78,7 +79,7 @@ def test_lazy_ik_picks_the_candidate_and_joint_angles_of_the_full_filter():
     from grasp_bench.robot.kinematics import FR3Kinematics
 
     description = load_fr3()
-    grasp_filter = GraspFilter(ExecutorConfig(), FR3Kinematics(description), np.eye(4))
+    grasp_filter = GraspFilter(ExecutorConfig(), FR3Kinematics(description), np.eye(4), count_all=count_all)
     rng = np.random.default_rng(0)
     rows = []
     for k in range(12):  # top-down grasps over the table, a few tilted, ranked by score
@@ -97,7 +98,7 @@ def test_lazy_ik_picks_the_candidate_and_joint_angles_of_the_full_filter():
     np.testing.assert_array_equal(best.q_grasp, full[0].q_grasp)
     np.testing.assert_array_equal(best.q_pregrasp, full[0].q_pregrasp)
     np.testing.assert_array_equal(best.T_world_tcp, full[0].T_world_tcp)
-    assert n >= len(full)
+    assert n == len(full) if count_all else n >= len(full)
 
 
 def test_ctrl_c_with_jobs_keeps_whole_episodes_in_order_and_resume_finishes(tmp_path):

@@ -83,8 +83,11 @@ def fingertip_points(T_world_tcp: np.ndarray, width_m: np.ndarray, fingertip_bel
 class GraspFilter:
     """Turns a ranked camera-frame GraspSet into feasible candidates (table clearance, then IK)."""
 
-    def __init__(self, config: ExecutorConfig, kinematics: FR3Kinematics | None, T_world_base: np.ndarray):
+    def __init__(self, config: ExecutorConfig, kinematics: FR3Kinematics | None, T_world_base: np.ndarray,
+                 count_all: bool = True):
         self.config = config
+        self.count_all = count_all
+        """``best()``: count every feasible grasp (the rows' ``n_feasible`` as ever) or solve lazily."""
         self.kinematics = kinematics
         self.T_world_base = np.asarray(T_world_base, dtype=float)
         self.T_base_world = np.linalg.inv(self.T_world_base)
@@ -156,28 +159,46 @@ class GraspFilter:
              max_width_m: float, seed: int = 0) -> tuple[Candidate | None, int]:
         """The candidate ``candidates()`` would put first, and how many grasps count as feasible.
 
-        IK is solved lazily: the best cleared grasp, unflipped, from the seed configuration alone (2
-        targets instead of 4 per examined grasp). When both its targets converge there, that answer
-        is the one the full batch gives (each problem stops on its own once converged), and this
-        grasp runs; otherwise every examined grasp is solved as ``candidates()`` does. In the lazy
-        case the count is the grasps that clear the table (their reachability was not examined).
+        ``count_all`` (the default): the count is ``len(candidates())``. The batch of ``candidates()``
+        is solved from the seed configuration alone first (its first round, the same computation, so
+        the same answers; a target solved there keeps its answer in the full solve). When every
+        examined grasp has a hand orientation solved there and the best grasp's unflipped pair is
+        among them, that is the answer; otherwise the full solve runs. Exact, but the first round of
+        all 4 x N targets is most of the IK time: it saves ~7 % of the filter.
+        ``count_all=False``: only the best grasp's unflipped pair is solved (2 targets); when both
+        converge to the solver's own tolerance (an answer that does not depend on the rest of the
+        batch) that grasp runs, with the joint angles ``candidates()`` gives it, and the count is the
+        grasps that clear the table, whose reachability was not examined. 3-4x less IK per attempt,
+        but the recorded ``n_feasible`` then differs from today's wherever IK rejects an examined grasp
+        (results/delicate/oracle, labels, random; not antipodal).
         """
         cleared = self._cleared(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m)
         if cleared is None:
             return None, 0
         ranked, world, widths, T_tcp, T_pre, keep = cleared
-        if self.kinematics is not None:
+        if self.kinematics is None:  # floating hand: anything above the table is reachable
             i = keep[0]
-            Tg, Tp = T_tcp[i].copy(), T_pre[i].copy()
-            ik = self.kinematics.ik(np.stack([self.T_base_world @ Tg, self.T_base_world @ Tp]), seed=seed,
-                                    seed_only=True)
-            if not converged(ik).all():
-                found = self.candidates(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m, seed=seed)
-                return (found[0] if found else None), len(found)
-            q_grasp, q_pregrasp = ik.q[0], ik.q[1]
-        else:
-            i, Tg, Tp, q_grasp, q_pregrasp = keep[0], T_tcp[keep[0]], T_pre[keep[0]], None, None
-        return Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), Tg, Tp, q_grasp, q_pregrasp), len(keep)
+            return Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), T_tcp[i], T_pre[i], None,
+                             None), len(keep)
+        if not self.count_all:
+            i = keep[0]
+            ik = self.kinematics.ik(np.stack([self.T_base_world @ T_tcp[i], self.T_base_world @ T_pre[i]]),
+                                    seed=seed, seed_only=True)
+            if converged(ik).all():
+                return Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), T_tcp[i].copy(),
+                                 T_pre[i].copy(), ik.q[0], ik.q[1]), len(keep)
+            found = self.candidates(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m, seed=seed)
+            return (found[0] if found else None), len(found)
+        variants = self._variants(keep, T_tcp, T_pre)
+        targets = np.stack([self.T_base_world @ v[1] for v in variants] + [self.T_base_world @ v[2] for v in variants])
+        first = self.kinematics.ik(targets, seed=seed, seed_only=True)
+        m = len(variants)
+        pair_solved = (first.success[:m] & first.success[m:]).reshape(-1, 2)  # (grasps, [unflipped, flipped])
+        if not (pair_solved[0, 0] and pair_solved.any(axis=1).all()):
+            found = self.candidates(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m, seed=seed)
+            return (found[0] if found else None), len(found)
+        i, Tg, Tp = variants[0]
+        return Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), Tg, Tp, first.q[0], first.q[m]), len(keep)
 
 
 class ArmMotion:

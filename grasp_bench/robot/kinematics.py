@@ -211,7 +211,8 @@ class FR3Kinematics:
 
         ``q_seed`` ((7,) or (B, 7), default the ready pose) is tried first; among the restarts that
         succeed, the one closest to it in joint space is returned. ``seed`` drives the restarts.
-        ``seed_only``: run the first round alone (from ``q_seed``, no random restarts).
+        ``seed_only``: run the first round alone (from ``q_seed``, no random restarts): the answers of
+        the targets it solves are those of the full call, which never revisits a solved target.
         """
         T = np.asarray(targets, dtype=np.float64)
         T = T.reshape(1, 4, 4) if T.shape == (4, 4) else T
