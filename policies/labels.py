@@ -22,7 +22,6 @@ It reads ground truth from ``observation.privileged`` (as the oracle does): ``ob
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.privileged import object_poses_and_meshes
+from grasp_bench.simgraspnet.scenes import ExecutionModel as _MASKS  # the mask defaults, written once
 
 __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
 
@@ -70,10 +70,14 @@ class LabelReplayConfig:
     """Move each grasp along its closing axis to the middle of the observed object points between its
     jaws (:func:`~grasp_bench.policies.centring.centre_on_cloud`). Off: on the delicate suite it lowered
     label replay from 23/31 to 13/24 successes on scene 1 (docs/neural_collapse.md)."""
-    max_com_distance_m: float = math.inf
+    max_com_distance_m: float = _MASKS.max_com_distance_m
     """``ExecutionModel.max_com_distance_m`` of the masks (inf: none); set it as the dataset was made."""
-    max_closing_slope: float = 1.0
+    max_closing_slope: float = _MASKS.max_closing_slope
     """``ExecutionModel.max_closing_slope`` of the masks (1: none); set it as the dataset was made."""
+    max_lever_fraction: float = _MASKS.max_lever_fraction
+    """``ExecutionModel.max_lever_fraction`` of the masks; set it as the dataset was made."""
+    max_plate_tilt_deg: float = _MASKS.max_plate_tilt_deg
+    """``ExecutionModel.max_plate_tilt_deg`` of the masks (180: no thin-plate rule); set it as the dataset was made."""
     graspnet_masks: bool = False
     """Mask with GraspNet's gripper and table rule (any gripper corner below the table collides) instead
     of :class:`~grasp_bench.simgraspnet.scenes.ExecutionModel`; the diagnostic of what the old labels taught."""
@@ -87,6 +91,8 @@ class LabelReplayConfig:
             "top_k": isinstance(self.top_k, int) and self.top_k >= 1,
             "max_com_distance_m": self.max_com_distance_m > 0,
             "max_closing_slope": 0 < self.max_closing_slope <= 1,
+            "max_lever_fraction": self.max_lever_fraction > 0,
+            "max_plate_tilt_deg": 0 < self.max_plate_tilt_deg <= 180,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -127,8 +133,9 @@ class LabelReplayPolicy:
             return GraspSet.empty()
         seen = cKDTree(cloud)
         scene_pts = np.concatenate([transform_points(poses[i], self._surface_points(paths[i])) for i in sorted(poses)])
-        model = None if cfg.graspnet_masks else ExecutionModel(max_com_distance_m=cfg.max_com_distance_m,
-                                                                 max_closing_slope=cfg.max_closing_slope)
+        model = None if cfg.graspnet_masks else ExecutionModel(
+            max_com_distance_m=cfg.max_com_distance_m, max_closing_slope=cfg.max_closing_slope,
+            max_lever_fraction=cfg.max_lever_fraction, max_plate_tilt_deg=cfg.max_plate_tilt_deg)
         R_label = grasp_rotations().reshape(-1, 3, 3)
         va = R_label.shape[0]
         depths = np.asarray(DEPTHS_M)
@@ -167,8 +174,7 @@ class LabelReplayPolicy:
                 width = w.max(axis=1)
                 Rw = T[:3, :3] @ R_label[view]
                 cw = transform_points(T, lab.points[pt].astype(np.float64))
-                com = transform_points(T, self._mesh(paths[i]).center_mass[None])[0]
-                coll = grasp_collision(cw, Rw, width, scene_pts, model, com_world=com)
+                coll = grasp_collision(cw, Rw, width, scene_pts, model, obj=self._grasped(paths[i], T))
                 good = (s > 0) & (s <= cfg.max_mu + 1e-6) & ~coll
                 score = np.where(good, 1.1 - s, 0.0)
                 d = score.argmax(axis=1)  # the shallowest depth of the best score
@@ -213,6 +219,11 @@ class LabelReplayPolicy:
             best = np.where(ok, 1.1 - s, 0.0).max(axis=2).astype(np.float32)
             self._labels[mesh_path] = (lab, best, ok.reshape(n, -1).mean(axis=1))  # graspness: share valid
         return self._labels[mesh_path]
+
+    def _grasped(self, mesh_path: str, T_world_object: np.ndarray):
+        from grasp_bench.simgraspnet.scenes import grasped_object
+
+        return grasped_object(self._mesh(mesh_path), T_world_object)
 
     def _mesh(self, mesh_path: str):
         if mesh_path not in self._meshes:

@@ -202,6 +202,66 @@ def test_execution_model_masks_tilted_closing_lines_and_grasps_far_from_the_cent
     assert not scenes.grasp_collision(centres, R, np.full(4, 0.02), far, com_world=com)[:, 0].any()
 
 
+def test_grasped_object_finds_the_thin_plates_of_the_delicate_set():
+    """Of the delicate objects only the 2 mm key is a thin plate; its normal is its mesh's thin z axis,
+    rotated into the world; the half-length is the farthest surface point from the centre of mass."""
+    import trimesh
+
+    from grasp_bench.scene.object_set import load_object_set
+    from grasp_bench.simgraspnet import scenes
+
+    objects = load_object_set("delicate")
+    plates = []
+    for name in objects.names():
+        mesh = trimesh.load(str(objects.get(name).visual_mesh), force="mesh", process=False)
+        if scenes.grasped_object(mesh, np.eye(4)).plate_normal_world is not None:
+            plates.append(name)
+    assert plates == ["key"]
+    key = trimesh.load(str(objects.get("key").visual_mesh), force="mesh", process=False)
+    T = np.eye(4)
+    T[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # object z -> world y
+    T[:3, 3] = [0.5, 0.0, 0.1]
+    obj = scenes.grasped_object(key, T)
+    assert abs(abs(obj.plate_normal_world[1]) - 1.0) < 1e-6
+    assert 0.03 < obj.half_length_m < 0.04  # 56 mm long, its centre of mass off the middle
+    np.testing.assert_allclose(obj.com_world, T[:3, :3] @ key.center_mass + T[:3, 3])
+
+
+def test_execution_model_holds_thin_plates_only_along_their_normal_and_long_objects_near_the_middle():
+    from grasp_bench.simgraspnet import scenes
+
+    def frame(approach, closing):
+        x, y = np.asarray(approach, float), np.asarray(closing, float)
+        return np.stack([x, y, np.cross(x, y)], axis=1)
+
+    def tilted(deg):  # the approach tilted about the closing axis (world y): the pads' lower edges tilt
+        a = np.radians(deg)
+        return frame([np.sin(a), 0.0, -np.cos(a)], [0.0, 1.0, 0.0])
+
+    far = np.array([[0.0, 0.0, -1.0]])
+    centres = np.tile([0.5, 0.0, 0.03], (3, 1))
+    R = np.stack([tilted(0), tilted(5), tilted(8)])
+    plate = scenes.GraspedObject(com_world=np.array([0.5, 0.0, 0.03]), half_length_m=0.03,
+                                 plate_normal_world=np.array([0.0, 0.0, 1.0]))
+    coll = scenes.grasp_collision(centres, R, np.full(3, 0.02), far, obj=plate)[:, 0]
+    assert coll.tolist() == [False, False, True]  # within / beyond the default 6 degrees of straight down
+    # A key resting 17 deg tilted on a neighbour is still held from straight down, not along its normal.
+    a = np.radians(17.0)
+    resting = scenes.GraspedObject(plate.com_world, 0.03, np.array([np.sin(a), 0.0, np.cos(a)]))
+    coll = scenes.grasp_collision(centres[:2], np.stack([tilted(0), tilted(17)]), np.full(2, 0.02), far, obj=resting)
+    assert coll[:, 0].tolist() == [False, True]
+    assert not scenes.grasp_collision(centres, R, np.full(3, 0.02), far,
+                                      obj=scenes.GraspedObject(plate.com_world, 0.03))[:, 0].any()
+    # A pen-like object (half-length 80 mm): closing lines 40 mm from its centre of mass hold, 55 mm do not
+    # (the default limit is 0.6 x 80 = 48 mm).
+    pen = scenes.GraspedObject(com_world=np.array([0.5, 0.0, 0.03]), half_length_m=0.08)
+    at = np.array([[0.54, 0.0, 0.03], [0.555, 0.0, 0.03]])
+    level = np.stack([tilted(0)] * 2)
+    assert scenes.grasp_collision(at, level, np.full(2, 0.02), far, obj=pen)[:, 0].tolist() == [False, True]
+    off = scenes.ExecutionModel(max_lever_fraction=math.inf)
+    assert not scenes.grasp_collision(at, level, np.full(2, 0.02), far, off, obj=pen)[:, 0].any()
+
+
 def test_execution_model_keeps_grasps_the_executor_lifts_clear_of_the_table():
     """A top-down grasp closing across a lying 14 mm cylinder at its equator (7 mm up): 1 cm deep
     fingertips end 3 mm below the table. GraspNet's rule masks every depth; the executor shifts the hand

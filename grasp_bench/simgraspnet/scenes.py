@@ -48,7 +48,7 @@ from grasp_bench.simgraspnet.labels import (
 )
 
 __all__ = [
-    "ExecutionModel", "LABEL_FINGERS", "SceneDataConfig", "camera_poses", "economic_labels", "grasp_collision", "graspness_labels", "make_dataset", "normalize_instance",
+    "ExecutionModel", "GraspedObject", "LABEL_FINGERS", "SceneDataConfig", "camera_poses", "economic_labels", "grasp_collision", "grasped_object", "graspness_labels", "make_dataset", "normalize_instance",
     "normalize_scene", "scene_collision", "view_graspness",
 ]
 
@@ -106,10 +106,33 @@ class ExecutionModel:
     slipped, moved halfway it dropped during the hold, at the middle it lifted. Over the suite, though,
     15 mm cost more grasps than it saved (label replay, scenes 0-2: 64 % with it and a 0.1 slope limit,
     70.5 % without; docs/neural_collapse.md), so it is off by default."""
-    max_closing_slope: float = 1.0
-    """Largest sine of the closing axis' angle to the table (1: no limit). The oracle keeps 0.1 (flat pads
-    on a lying round object, a tilted line squeezes it out); for the labels it is off by default for the
-    reason above."""
+    max_closing_slope: float = 0.4
+    """Largest sine of the closing axis' angle to the table (1: no limit). Flat pads on a lying round
+    object: a closing line tilted far enough squeezes it out upwards during the lift. Single grasps of the
+    lying hand-cream tube (delicate scene 3, seed 1, at the first frame and after three attempts; each grasp
+    alone from the same state, benchmarks/label_grasp_trials.py) lifted it 22 of 22 times at slopes up to
+    0.34 and slipped both times at 0.47. The oracle's 0.1 is far stricter: for the labels, together with a
+    15 mm centre-of-mass limit, it cost more grasps than it saved (docs/neural_collapse.md)."""
+    max_lever_fraction: float = 0.6
+    """Largest distance from the closing line to the object's centre of mass, as a fraction of the
+    object's half-length (its farthest surface point from the centre of mass). The gravity torque about
+    the closing line grows with that distance, and PyBullet resists it with a few contact points per pad.
+    Set from single grasps of the lying pen (half-length 81 mm; delicate scene 4, seed 2, at the first
+    frame and after two attempts; each grasp alone from the same state, benchmarks/label_grasp_trials.py):
+    closing lines 33-42 mm from its centre of mass lifted it 9 of 10 times (the tenth closed on air),
+    47-63 mm 2 of 10. 0.6 x 81 = 49 mm keeps the 47 mm grasp: 0.55, which drops it, lowered the label-replay
+    ceiling from 79.3 % to 72.3 %, its grasps of scissors and glue sticks replaced by worse ones. A
+    fraction, not a distance: an absolute 15 mm limit emptied long objects of grasps (docs/neural_collapse.md)."""
+    thin_plate_m: float = 0.004
+    """An object whose thinnest oriented-box extent is at most this (metres) is a thin plate (the 2 mm
+    key): its only contact is its edge, a band as thick as the plate."""
+    max_plate_tilt_deg: float = 6.0
+    """A thin plate is held only with the approach within this angle of straight down (world -z), so
+    that the pads' lower edges lie level along the plate's edge. Single grasps of the key (delicate
+    scenes 0 and 2, seeds 0, 1, 3; lying flat, and once resting 17 deg tilted on a neighbour) lifted it 14
+    of 15 times at 2-5 degrees from straight down and 2 of 12 at 8-26 degrees: tilted, the pads' lowest
+    corners rest at the table clearance and their faces cross the 2 mm edge obliquely. The angle to the
+    plate's own normal does not decide it: the tilted key lifted 10 of 10 times at 19 degrees from it."""
 
 
 @dataclass(frozen=True)
@@ -249,14 +272,42 @@ def _table_collision(centers: np.ndarray, rotations: np.ndarray, widths: np.ndar
     return out
 
 
+@dataclass(frozen=True)
+class GraspedObject:
+    """What the stability rules of :class:`ExecutionModel` need of the grasped object (world frame, m)."""
+
+    com_world: np.ndarray
+    """Centre of mass, 3."""
+    half_length_m: float
+    """Farthest surface point from the centre of mass."""
+    plate_normal_world: np.ndarray | None = None
+    """Unit normal of a thin plate's faces (``ExecutionModel.thin_plate_m``); None for other objects."""
+
+
+def grasped_object(mesh: trimesh.Trimesh, T_world_object: np.ndarray,
+                   thin_plate_m: float = ExecutionModel.thin_plate_m) -> GraspedObject:
+    """The :class:`GraspedObject` of ``mesh`` (object frame, m) placed at ``T_world_object``."""
+    com = np.asarray(mesh.center_mass, dtype=np.float64)
+    half_length = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
+    box = mesh.bounding_box_oriented
+    extents = np.asarray(box.primitive.extents)
+    normal = None
+    if extents.min() <= thin_plate_m:
+        axis = np.asarray(box.primitive.transform)[:3, int(np.argmin(extents))]
+        normal = T_world_object[:3, :3] @ (axis / np.linalg.norm(axis))
+    return GraspedObject(com_world=transform_points(T_world_object, com[None])[0], half_length_m=half_length,
+                         plate_normal_world=normal)
+
+
 def grasp_collision(centers_world: np.ndarray, rotations_world: np.ndarray, widths: np.ndarray,
                     scene_points_world: np.ndarray, model: ExecutionModel | None = ExecutionModel(),
                     approach_dist_m: float = 0.05, clearance_m: float = 0.005,
-                    com_world: np.ndarray | None = None) -> np.ndarray:
+                    com_world: np.ndarray | None = None, obj: GraspedObject | None = None) -> np.ndarray:
     """N x D bool (D = the label depths): label grasps (world frame: centres m, rotations, contact widths
     m) that hit the table (:func:`_table_collision`) or any point of the scene's surface, with the hand
-    opened and shaped as ``model`` says, or that ``model`` rules out as unstable (closing slope; the
-    closing line's distance from ``com_world``, the grasped object's centre of mass, 3 or N x 3 m).
+    opened and shaped as ``model`` says, or that ``model`` rules out as unstable: the closing slope, and
+    given the grasped object ``obj`` (or only its centre of mass ``com_world``, 3 m) the closing line's
+    distance from its centre of mass and, for a thin plate, the approach's angle from straight down.
     ``model=None`` is GraspNet's test: its gripper opened ``clearance_m`` beyond each contact, an
     ``approach_dist_m`` approach box, no palm, no table shift."""
     if model is None:
@@ -267,9 +318,16 @@ def grasp_collision(centers_world: np.ndarray, rotations_world: np.ndarray, widt
     coll = _table_collision(centers_world, rotations_world, opening, approach, geometry, model)
     if model is not None:
         coll |= (np.abs(rotations_world[:, 2, 1]) > model.max_closing_slope)[:, None]
+        if obj is not None:
+            com_world = obj.com_world
         if com_world is not None:
             lever = np.linalg.norm(np.cross(np.asarray(com_world) - centers_world, rotations_world[:, :, 1]), axis=1)
             coll |= (lever > model.max_com_distance_m)[:, None]
+            if obj is not None:
+                coll |= (lever > model.max_lever_fraction * obj.half_length_m)[:, None]
+        if obj is not None and obj.plate_normal_world is not None:
+            down = -rotations_world[:, 2, 0]
+            coll |= (down < math.cos(math.radians(model.max_plate_tilt_deg)))[:, None]
     if len(centers_world) == 0:
         return coll
     reach = 0.25  # beyond the hand's farthest extent from the grasp centre (palm corner ~0.2 m)
@@ -288,10 +346,10 @@ def grasp_collision(centers_world: np.ndarray, rotations_world: np.ndarray, widt
 def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_points_world: np.ndarray,
                     approach_dist_m: float = 0.05, clearance_m: float = 0.005,
                     model: ExecutionModel | None = ExecutionModel(),
-                    center_of_mass: np.ndarray | None = None) -> np.ndarray:
+                    center_of_mass: np.ndarray | None = None, obj: GraspedObject | None = None) -> np.ndarray:
     """Np x 300 x 12 x 4 bool: which of the object's positive label grasps hit the scene or the table
     (:func:`grasp_collision`; ``approach_dist_m`` and ``clearance_m`` apply to GraspNet's test only;
-    ``center_of_mass``: object frame, m)."""
+    ``center_of_mass``: object frame, m; ``obj``: the placed object, :func:`grasped_object`)."""
     np_, v, a, d = labels.scores.shape
     R = grasp_rotations().reshape(-1, 3, 3)
     pos = labels.scores.reshape(np_, v * a, d) > 0
@@ -304,7 +362,7 @@ def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_poin
     # Width of the grasp at the first positive depth (the width does not depend on the depth).
     w = labels.widths.reshape(np_, v * a, d)[cand_p, cand_va].max(axis=1)
     com = None if center_of_mass is None else transform_points(T_world_object, np.asarray(center_of_mass, float)[None])[0]
-    out[cand_p, cand_va] = grasp_collision(cw, Rw, w, scene_points_world, model, approach_dist_m, clearance_m, com)
+    out[cand_p, cand_va] = grasp_collision(cw, Rw, w, scene_points_world, model, approach_dist_m, clearance_m, com, obj)
     return out.reshape(labels.scores.shape)
 
 
@@ -430,7 +488,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     }
     for i, (lab, T) in enumerate(zip(labels, settled.poses)):
         coll = scene_collision(lab, T, scene_pts, config.labels.approach_dist_m, config.labels.clearance_m,
-                               config.execution, center_of_mass=meshes[i].center_mass)
+                               config.execution, obj=grasped_object(meshes[i], T))
         arrays[f"collision_{i}"] = np.packbits(coll.reshape(-1))
         arrays[f"point_graspness_{i}"] = point_graspness(lab.scores, coll)
         arrays[f"view_graspness_{i}"] = view_graspness(lab.scores, coll).astype(np.float16)

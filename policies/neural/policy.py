@@ -20,7 +20,7 @@ hand-off cost more than it saved).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,6 @@ from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import (
     GRASPNET_GRIPPER,
     GripperCollisionChecker,
-    WorkspaceBox,
     estimate_normals,
     transform_points,
     workspace_points,
@@ -151,7 +150,6 @@ class _NeuralPolicy:
             )
         self.model = model.eval()
         self.checkpoint = Path(checkpoint) if checkpoint is not None else None
-        self.workspace = WorkspaceBox(z_min_m=-self.config.table_margin_m)
         self.reset(self.config.seed)
 
     def reset(self, seed: int | None) -> None:
@@ -161,7 +159,9 @@ class _NeuralPolicy:
     def sample_points(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(sampled camera-frame points num_points x 3 float32, the whole crop N x 3 float64)."""
         T = np.asarray(observation.T_world_camera, dtype=np.float64)
-        world = workspace_points(observation, self.workspace)
+        # The observation's workspace, reaching table_margin_m below the table: the table is context.
+        box = replace(observation.workspace, z_min_m=-self.config.table_margin_m)
+        world = workspace_points(observation, box)
         crop = transform_points(np.linalg.inv(T), world)
         n, k = len(crop), self.config.num_points
         if n == 0:
@@ -201,7 +201,7 @@ class _NeuralPolicy:
         grasps = grasps[: cfg.max_grasps] if cfg.max_grasps else grasps
         if cfg.centre:
             T = np.asarray(observation.T_world_camera, dtype=np.float64)
-            above = transform_points(T, crop)[:, 2] > WorkspaceBox().z_min_m  # the objects, not the table
+            above = transform_points(T, crop)[:, 2] > observation.workspace.z_min_m  # the objects, not the table
             grasps = centre_on_cloud(grasps, crop[above])
         return grasps
 
