@@ -403,6 +403,44 @@ def test_collision_filter_and_max_grasps(models, scene):
     assert all(tuple(r) in rows for r in np.round(filtered.array, 9))
 
 
+def test_execution_masks_drop_exactly_the_grasps_the_label_masks_reject(models, scene):
+    """``execution_masks`` keeps a subset of the unfiltered grasps, and every grasp it drops is one the
+    labels' own masks (grasp_collision with the default ExecutionModel) reject at that grasp's depth."""
+    from grasp_bench.grasp import GraspSet
+    from grasp_bench.pointcloud import transform_points
+    from grasp_bench.simgraspnet.labels import DEPTHS_M
+    from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision
+
+    plain_policy = GSNetPolicy(GSNetConfig(seed=0), model=models["gsnet"])
+    plain = plain_policy.plan(scene)
+    masked = GSNetPolicy(GSNetConfig(seed=0, execution_masks=True), model=models["gsnet"]).plan(scene)
+    assert len(masked) < len(plain)  # an untrained head's grasps mostly collide
+    rows = {tuple(r) for r in np.round(plain.array, 9)}
+    kept = {tuple(r) for r in np.round(masked.array, 9)}
+    assert kept <= rows
+    plain_policy.reset(0)
+    _, crop = plain_policy.sample_points(scene)
+    T = np.asarray(scene.T_world_camera)
+    pts = transform_points(T, crop)
+    pts = pts[pts[:, 2] > scene.workspace.z_min_m]
+    world = plain.transformed(T)
+    coll = grasp_collision(world.translations, world.rotations, world.widths, pts, ExecutionModel())
+    at_depth = coll[np.arange(len(world)), np.abs(np.asarray(DEPTHS_M)[None] - world.depths[:, None]).argmin(axis=1)]
+    dropped = np.array([tuple(r) not in kept for r in np.round(plain.array, 9)])
+    assert np.array_equal(dropped, at_depth)
+    # Two hand-made grasps: straight down onto a free patch of table is kept, the same grasp 3 cm into
+    # the table (beyond the executor's 2 cm shift) is dropped.
+    free = pts[:, :2].min(axis=0) - 0.08  # outside the objects' footprint
+    # columns: approach -z, closing +x, height -y (a right-handed frame)
+    R = np.stack([np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])] * 2)
+    centres = np.array([[free[0], free[1], 0.01], [free[0], free[1], -0.03]])
+    T_cw = np.linalg.inv(T)
+    hand = GraspSet.from_components(
+        scores=np.ones(2), widths=np.full(2, 0.03), depths=np.full(2, 0.01),
+        rotations=T_cw[:3, :3] @ R, translations=transform_points(T_cw, centres), heights=0.02)
+    assert GSNetPolicy._execution_collision(hand, crop, scene).tolist() == [False, True]
+
+
 def test_backbone_keeps_me_grid_alignment_and_is_deterministic_with_threads(models):
     """Shifting a cloud by 16 voxels (the total stride) leaves every feature unchanged, as on ME's
     floor-aligned grid; the backbone gives the same answer when the caller runs 2 threads."""

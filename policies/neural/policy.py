@@ -71,6 +71,11 @@ class NeuralConfig:
     """Approach-shift box length of the collision test, metres."""
     max_grasps: int = 0
     """Return at most this many grasps, best first (0 = all 1024 seeds)."""
+    execution_masks: bool = False
+    """Drop decoded grasps that the training labels' own masks reject
+    (:func:`~grasp_bench.simgraspnet.scenes.grasp_collision` with the default ExecutionModel: the Franka
+    Hand's fingers, palm and opening against the observed object points and the table, and the closing
+    slope), as the ``labels`` policy does. Off by default: the papers run no such filter."""
     centre: bool = False
     """Move each grasp along its closing axis to the middle of the object points between its jaws
     (:func:`~grasp_bench.policies.centring.centre_on_cloud`; ours, not the papers'). Off by default: it
@@ -197,6 +202,8 @@ class _NeuralPolicy:
         if cfg.collision_thresh >= 0:
             checker = GripperCollisionChecker(crop, voxel_size=cfg.collision_voxel_m, geometry=GRASPNET_GRIPPER)
             grasps = grasps[~checker.detect(grasps, cfg.approach_dist_m, cfg.collision_thresh)]
+        if cfg.execution_masks and len(grasps):
+            grasps = grasps[~self._execution_collision(grasps, crop, observation)]
         grasps = grasps.sorted()
         grasps = grasps[: cfg.max_grasps] if cfg.max_grasps else grasps
         if cfg.centre:
@@ -204,6 +211,21 @@ class _NeuralPolicy:
             above = transform_points(T, crop)[:, 2] > observation.workspace.z_min_m  # the objects, not the table
             grasps = centre_on_cloud(grasps, crop[above])
         return grasps
+
+
+    @staticmethod
+    def _execution_collision(grasps: GraspSet, crop: np.ndarray, observation: Observation) -> np.ndarray:
+        """N bool: the camera-frame ``grasps`` the label masks reject, each at its own depth's bin."""
+        from grasp_bench.simgraspnet.labels import DEPTHS_M
+        from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision
+
+        T = np.asarray(observation.T_world_camera, dtype=np.float64)
+        world = grasps.transformed(T)
+        points = transform_points(T, crop)
+        points = points[points[:, 2] > observation.workspace.z_min_m]  # the table is tested exactly
+        coll = grasp_collision(world.translations, world.rotations, world.widths, points, ExecutionModel())
+        depth_bin = np.abs(np.asarray(DEPTHS_M)[None, :] - world.depths[:, None]).argmin(axis=1)
+        return coll[np.arange(len(world)), depth_bin]
 
 
 class GSNetPolicy(_NeuralPolicy):
