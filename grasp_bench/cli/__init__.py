@@ -327,6 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_parser(sub)
     from grasp_bench.cli.sensor_stats import add_sensor_stats_parser
     add_sensor_stats_parser(sub)
+    from grasp_bench.cli.plot import add_plot_parser
+    add_plot_parser(sub)
     return parser
 
 
