@@ -194,7 +194,7 @@ def test_evaluate_without_a_terminal_prints_episode_lines_and_no_pybullet_banner
     out = tmp_path / "run"
     done = subprocess.run([sys.executable, "-m", "grasp_bench.cli", "evaluate", "--policy", "random", "--scenes", "0",
                            "--set", "protocol.max_attempts=1", "--out", str(out)], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, cwd=tmp_path)  # not the checkout: it would shadow the installed package
     assert done.returncode == 0, done.stderr
     assert "argv[0]=" not in done.stdout and "pybullet build time" not in done.stdout + done.stderr
     assert "| delicate-0 |" in done.stdout
@@ -258,7 +258,7 @@ def test_ctrl_c_stops_dataset_make_and_its_workers_within_seconds(tmp_path):
     out = tmp_path / "data"
     proc = subprocess.Popen([sys.executable, "-m", "grasp_bench.cli", "dataset", "make", "--out", str(out), "--scenes",
                              "2", "--views", "1", "--jobs", "2", "--quiet"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=tmp_path)
     def workers() -> list[str]:  # the pool's spawn workers (not the multiprocessing resource tracker)
         children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
         return [c for c in children if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="replace")]

@@ -112,7 +112,8 @@ def test_ctrl_c_with_jobs_keeps_whole_episodes_in_order_and_resume_finishes(tmp_
     argv = [sys.executable, "-m", "grasp_bench.cli", "evaluate", "--policy", "antipodal", "--scenes", "0", "1",
             "--seeds", "0", "1", "--executor", "floating", "--noise", "ideal", "--set", "protocol.max_attempts=2",
             "--quiet", "--jobs", "2", "--out", str(out)]
-    process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # cwd: not the checkout, which would shadow the installed package under `python -m`
+    process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and process.poll() is None:
         rows_path = out / EPISODES_FILE
@@ -125,7 +126,7 @@ def test_ctrl_c_with_jobs_keeps_whole_episodes_in_order_and_resume_finishes(tmp_
     episodes = [(r["scene"], r["seed"]) for r in rows if r["kind"] == "episode"]
     assert episodes == [(0, 0), (0, 1), (1, 0), (1, 1)][: len(episodes)] and episodes
     assert rows[-1]["kind"] == "episode"  # whole episodes only
-    resumed = subprocess.run([*argv, "--resume"], capture_output=True, text=True, env={**os.environ})
+    resumed = subprocess.run([*argv, "--resume"], capture_output=True, text=True, env={**os.environ}, cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     rows = read_rows(out / EPISODES_FILE)
     assert [(r["scene"], r["seed"]) for r in rows if r["kind"] == "episode"] == [(0, 0), (0, 1), (1, 0), (1, 1)]
