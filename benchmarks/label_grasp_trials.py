@@ -45,7 +45,6 @@ def main() -> None:
     torch.set_num_threads(1)
 
     from grasp_bench.envs.clutter_clear import ClutterClearEnv
-    from grasp_bench.grasp import GraspSet
     from grasp_bench.observation import Observation
     from grasp_bench.policies.labels import LabelReplayConfig, LabelReplayPolicy
     from grasp_bench.simgraspnet.scenes import grasped_object
@@ -87,11 +86,7 @@ def main() -> None:
         for j in rows:
             R, t = world.rotations[j], world.translations[j]
             start()
-            one = GraspSet.from_components(
-                scores=grasps.scores[[j]], widths=grasps.widths[[j]], depths=grasps.depths[[j]],
-                rotations=grasps.rotations[[j]], translations=grasps.translations[[j]], heights=0.02,
-                object_ids=grasps.object_ids[[j]])
-            attempt = env.step(one)[4]["attempt"]
+            attempt = env.step(grasps[np.array([j])])[4]["attempt"]
             row = {
                 "scene": args.scene, "seed": args.seed, "after": args.after, "object": args.object, "rank": int(j),
                 "outcome": attempt["outcome"], "lifted": attempt.get("object_name"),

@@ -32,7 +32,6 @@ __all__ = [
     "GRASPNET_GRIPPER",
     "GripperCollisionChecker",
     "GripperGeometry",
-    "WorkspaceBox",
     "crop_workspace",
     "depth_to_points",
     "estimate_normals",
@@ -80,10 +79,6 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     for i in range(3):
         out[..., i] = x * T[i, 0] + y * T[i, 1] + z * T[i, 2] + T[i, 3]
     return out
-
-
-WorkspaceBox = Workspace
-"""The name this module used before the one workspace type; kept so existing callers still run."""
 
 
 def workspace_mask(points_camera: np.ndarray, T_world_camera: np.ndarray, box: Workspace = Workspace()) -> np.ndarray:

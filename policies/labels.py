@@ -33,7 +33,7 @@ from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.privileged import object_poses_and_meshes
-from grasp_bench.simgraspnet.scenes import ExecutionModel as _MASKS  # the mask defaults, written once
+from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision, grasped_object
 
 __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
 
@@ -70,13 +70,13 @@ class LabelReplayConfig:
     """Move each grasp along its closing axis to the middle of the observed object points between its
     jaws (:func:`~grasp_bench.policies.centring.centre_on_cloud`). Off: on the delicate suite it lowered
     label replay from 23/31 to 13/24 successes on scene 1 (docs/neural_collapse.md)."""
-    max_com_distance_m: float = _MASKS.max_com_distance_m
+    max_com_distance_m: float = ExecutionModel.max_com_distance_m
     """``ExecutionModel.max_com_distance_m`` of the masks (inf: none); set it as the dataset was made."""
-    max_closing_slope: float = _MASKS.max_closing_slope
+    max_closing_slope: float = ExecutionModel.max_closing_slope
     """``ExecutionModel.max_closing_slope`` of the masks (1: none); set it as the dataset was made."""
-    max_lever_fraction: float = _MASKS.max_lever_fraction
+    max_lever_fraction: float = ExecutionModel.max_lever_fraction
     """``ExecutionModel.max_lever_fraction`` of the masks; set it as the dataset was made."""
-    max_plate_tilt_deg: float = _MASKS.max_plate_tilt_deg
+    max_plate_tilt_deg: float = ExecutionModel.max_plate_tilt_deg
     """``ExecutionModel.max_plate_tilt_deg`` of the masks (180: no thin-plate rule); set it as the dataset was made."""
     graspnet_masks: bool = False
     """Mask with GraspNet's gripper and table rule (any gripper corner below the table collides) instead
@@ -120,7 +120,6 @@ class LabelReplayPolicy:
         from scipy.spatial import cKDTree
 
         from grasp_bench.simgraspnet.labels import DEPTHS_M, grasp_rotations
-        from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision
 
         cfg = self.config
         poses, paths = self._ground_truth(observation.privileged)
@@ -154,7 +153,7 @@ class LabelReplayPolicy:
             p, a = np.nonzero(best > 0)
             if len(p) == 0:
                 continue
-            pooled.append((i, T, lab, vis, p, a, best[p, a], graspness_all[vis][p]))
+            pooled.append((i, T, lab, vis, p, a, best[p, a], graspness_all[vis][p], grasped_object(self._mesh(paths[i]), T)))
         if not pooled:
             return GraspSet.empty()
         keys = np.concatenate([np.stack([c[6], c[7]], axis=1) for c in pooled])
@@ -166,7 +165,7 @@ class LabelReplayPolicy:
         for start in range(0, len(order), _CHUNK):
             sel = order[start:start + _CHUNK]
             for k in np.unique(owner[sel]):
-                i, T, lab, vis, p, a, _, _ = pooled[k]
+                i, T, lab, vis, p, a, _, _, obj = pooled[k]
                 j = local[sel[owner[sel] == k]]
                 pt, view = vis[p[j]], a[j]
                 s = lab.scores[pt].reshape(len(j), va, -1)[np.arange(len(j)), view]  # n x D
@@ -174,7 +173,7 @@ class LabelReplayPolicy:
                 width = w.max(axis=1)
                 Rw = T[:3, :3] @ R_label[view]
                 cw = transform_points(T, lab.points[pt].astype(np.float64))
-                coll = grasp_collision(cw, Rw, width, scene_pts, model, obj=self._grasped(paths[i], T))
+                coll = grasp_collision(cw, Rw, width, scene_pts, model, obj=obj)
                 good = (s > 0) & (s <= cfg.max_mu + 1e-6) & ~coll
                 score = np.where(good, 1.1 - s, 0.0)
                 d = score.argmax(axis=1)  # the shallowest depth of the best score
@@ -219,11 +218,6 @@ class LabelReplayPolicy:
             best = np.where(ok, 1.1 - s, 0.0).max(axis=2).astype(np.float32)
             self._labels[mesh_path] = (lab, best, ok.reshape(n, -1).mean(axis=1))  # graspness: share valid
         return self._labels[mesh_path]
-
-    def _grasped(self, mesh_path: str, T_world_object: np.ndarray):
-        from grasp_bench.simgraspnet.scenes import grasped_object
-
-        return grasped_object(self._mesh(mesh_path), T_world_object)
 
     def _mesh(self, mesh_path: str):
         if mesh_path not in self._meshes:

@@ -7,7 +7,6 @@ import pytest
 
 from grasp_bench.errors import ConfigError, SceneError
 from grasp_bench.observation import CameraIntrinsics, Observation
-from grasp_bench.pointcloud import WorkspaceBox
 from grasp_bench.scene.spec import SceneSpec
 from grasp_bench.sensors.mount import TripodMount
 from grasp_bench.workspace import Workspace
@@ -17,7 +16,9 @@ ROW_WORKSPACE = {"center_xy": [0.5, 0.0], "drop_half_extent_m": 0.07, "half_exte
 
 
 def test_every_former_definition_is_the_one_type():
-    assert WorkspaceBox is Workspace
+    import grasp_bench.pointcloud as pointcloud
+
+    assert not hasattr(pointcloud, "WorkspaceBox")  # no second name for the one type
     assert SceneSpec("delicate", ("pen",), 0).workspace == Workspace()
     assert TripodMount().target == Workspace().center == (0.5, 0.0, 0.0)
     assert TripodMount.looking_at().eye == TripodMount().eye

@@ -41,7 +41,8 @@ from scipy.spatial import cKDTree
 
 from grasp_bench.errors import ConfigError
 from grasp_bench.robot.config import MIN_CLEARANCE_RISE, ExecutorConfig
-from grasp_bench.pointcloud import FRANKA_HAND, GRASPNET_GRIPPER, GripperGeometry, WorkspaceBox, depth_to_points, transform_points
+from grasp_bench.pointcloud import FRANKA_HAND, GRASPNET_GRIPPER, GripperGeometry, depth_to_points, transform_points
+from grasp_bench.workspace import Workspace
 from grasp_bench.simgraspnet.labels import (
     DEPTHS_M, NUM_ANGLES, LabelConfig, ObjectLabels, collision_points, grasp_rotations,
     gripper_collision, load_or_compute_labels,
@@ -500,7 +501,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     label_world = [transform_points(T, lab.points.astype(np.float64)) for lab, T in zip(labels, settled.poses)]
     label_world = np.concatenate(label_world)
     label_g = np.concatenate([arrays[f"point_graspness_{i}"] for i in range(len(labels))])
-    box = WorkspaceBox(z_min_m=-0.01, z_max_m=0.2)  # keep the table around the pile: objectness negatives
+    box = Workspace(z_min_m=-0.01, z_max_m=0.2)  # keep the table around the pile: objectness negatives
     with make_world() as world:
         populate(world, settled, object_set)
         instances = world.mesh_instances()
