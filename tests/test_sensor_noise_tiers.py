@@ -212,6 +212,23 @@ def test_sets_without_a_materials_file_fall_back_to_colour(tmp_path):
     assert fallback["marker"] == "dark" and fallback["eraser"] == "matte"
 
 
+def test_the_simulated_world_hands_the_camera_each_objects_material():
+    from grasp_bench.sim.pybullet_world import PyBulletWorld
+
+    objects = load_object_set("delicate")
+    expected = load_ir_materials(objects)
+    names = ("marker", "teaspoon", "pen", "eraser")
+    with PyBulletWorld() as world:
+        for i, name in enumerate(names):
+            T = np.eye(4)
+            T[:3, 3] = (0.45 + 0.05 * i, 0.0, 0.03)
+            world.add_object(i, objects.get(name), T)
+        instances = world.mesh_instances()
+    by_segment = {inst.segment_id: inst.ir_material for inst in instances}
+    assert by_segment == {0: "matte", **{i + 1: expected[n] for i, n in enumerate(names)}}
+    assert {by_segment[1], by_segment[2], by_segment[3]} == {"dark", "shiny_metal", "translucent"}
+
+
 def test_instance_materials_map_segments():
     seg = np.array([[-1, 0], [1, 1]], np.int32)
     scene = table_with_boxes("dark")[:2]

@@ -33,6 +33,7 @@ __all__ = [
     "IR_MATERIALS_FILE",
     "IRMaterial",
     "instance_materials",
+    "ir_material_of",
     "load_ir_materials",
     "material_from_rgb",
     "material_index_map",
@@ -137,6 +138,43 @@ def instance_materials(instances, segmentation: np.ndarray) -> np.ndarray:
     return material_index_map(segmentation, by_segment)
 
 
+def _read_materials_file(path: Path) -> dict:
+    """The ``materials`` table of one ``ir_materials.json``, its format and class names checked."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path} is not valid JSON ({exc}); fix its syntax") from exc
+    if (not isinstance(data, dict) or data.get("version") != 1 or not isinstance(data.get("materials"), dict)
+            or set(data) - {"version", "materials", "comment"}):
+        raise ConfigError(f"{path} must be {{\"version\": 1, \"materials\": {{object name: class}}}} "
+                          "(plus an optional \"comment\")")
+    for name, cls in data["materials"].items():
+        try:
+            check_material(cls)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {name}: {exc}") from None
+    return data["materials"]
+
+
+def ir_material_of(spec) -> str:
+    """The IR class of one ``ObjectSpec`` (what a physics backend hands the camera): the entry for
+    ``spec.name`` in the ``ir_materials.json`` of its set, the nearest folder above ``spec.urdf`` that holds
+    the set's ``manifest.json``; :func:`material_from_rgb` of its colour where there is none.
+
+    Reads the file on every call: a backend keeps the answer per object it loads."""
+    from grasp_bench.scene.object_set import MANIFEST_NAME  # lazy: scene/ is above sensors/
+
+    for folder in Path(spec.urdf).resolve().parents:
+        if (folder / MANIFEST_NAME).is_file():
+            path = folder / IR_MATERIALS_FILE
+            if path.is_file():
+                listed = _read_materials_file(path).get(spec.name)
+                if listed:
+                    return listed
+            break
+    return material_from_rgb([255 * c for c in spec.rgba[:3]])
+
+
 def load_ir_materials(object_set) -> dict[str, str]:
     """Object name -> IR material class for a loaded ``ObjectSet``, from its ``ir_materials.json``
     (``{"version": 1, "materials": {"name": "class", ...}}``); objects it does not list, and every object
@@ -144,23 +182,10 @@ def load_ir_materials(object_set) -> dict[str, str]:
     path = Path(object_set.root) / IR_MATERIALS_FILE
     listed: dict = {}
     if path.is_file():
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{path} is not valid JSON ({exc}); fix its syntax") from exc
-        if (not isinstance(data, dict) or data.get("version") != 1 or not isinstance(data.get("materials"), dict)
-                or set(data) - {"version", "materials", "comment"}):
-            raise ConfigError(f"{path} must be {{\"version\": 1, \"materials\": {{object name: class}}}} "
-                              "(plus an optional \"comment\")")
-        listed = data["materials"]
+        listed = _read_materials_file(path)
         unknown = sorted(set(listed) - set(object_set.names()))
         if unknown:
             raise ConfigError(f"{path} names object(s) not in set {object_set.name!r}: {', '.join(unknown)}")
-        for name, cls in listed.items():
-            try:
-                check_material(cls)
-            except ConfigError as exc:
-                raise ConfigError(f"{path}: {name}: {exc}") from None
     out = {}
     for spec in object_set.objects:
         out[spec.name] = listed.get(spec.name) or material_from_rgb([255 * c for c in spec.rgba[:3]])

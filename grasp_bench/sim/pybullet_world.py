@@ -14,6 +14,7 @@ import pybullet
 import trimesh
 from pybullet_utils.bullet_client import BulletClient
 
+from grasp_bench.sensors.materials import ir_material_of
 from grasp_bench.sensors.raycast import MeshInstance
 from grasp_bench.sim.backend import populate  # noqa: F401  (its old home; simgraspnet/scenes.py imports it here)
 from grasp_bench.sim.config import PhysicsConfig
@@ -27,6 +28,7 @@ TABLE_CENTER_XY = (0.55, 0.0)
 TABLE_HALF_EXTENTS = (0.40, 0.50, 0.025)
 TABLE_RGB = (170, 150, 120)
 TABLE_SEGMENT_ID = 0
+TABLE_IR_MATERIAL = "matte"  # a painted or wooden table top: diffuse in the near IR
 
 
 def pose_to_matrix(position, quaternion_xyzw) -> np.ndarray:
@@ -60,6 +62,7 @@ class PyBulletWorld:
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
         self._objects: dict[int, _LoadedObject] = {}
         self._meshes: dict[str, trimesh.Trimesh] = {}
+        self._ir_materials: dict[str, str] = {}  # URDF path -> IR class, read once per object
         self._configure()
         self.table_id = self._add_table()
 
@@ -228,8 +231,16 @@ class PyBulletWorld:
             self._meshes[key] = trimesh.load(key, force="mesh", process=False)
         return self._meshes[key]
 
+    def _ir_material(self, spec: ObjectSpec) -> str:
+        key = str(spec.urdf)
+        if key not in self._ir_materials:
+            self._ir_materials[key] = ir_material_of(spec)
+        return self._ir_materials[key]
+
     def mesh_instances(self) -> list[MeshInstance]:
-        """The table and every object as meshes at their current world poses, for the camera.
+        """The table and every object as meshes at their current world poses, for the camera, each with
+        its IR material class (the object set's ``ir_materials.json``; read by the material-aware noise
+        tiers, ``noise.MATERIAL_TIERS``, and ignored by ``ideal`` and ``fast``).
 
         Segment ids: the table is 0 and scene object ``i`` is ``i + 1``.
         """
@@ -243,6 +254,7 @@ class PyBulletWorld:
                 T_world_body=T_table,
                 segment_id=TABLE_SEGMENT_ID,
                 rgb=TABLE_RGB,
+                ir_material=TABLE_IR_MATERIAL,
             )
         ]
         for index in self.object_indices:
@@ -255,6 +267,7 @@ class PyBulletWorld:
                     T_world_body=self.object_pose(index),
                     segment_id=index + 1,
                     rgb=tuple(int(round(255 * v)) for v in spec.rgba[:3]),
+                    ir_material=self._ir_material(spec),
                 )
             )
         return instances
