@@ -52,6 +52,9 @@ class AttemptResult:
     """Scene indices of the objects that left the table (the env then removes them from the scene)."""
     detail: str = ""
     extra: dict = field(default_factory=dict)
+    record: dict = field(default_factory=dict)
+    """What a replay and a viewer need (``grasp_bench.recording.attempt_record``): the examined
+    proposals, the executed grasp, the failing phase and the physical facts; row keys of their own."""
 
     def to_dict(self) -> dict:
         return {
@@ -65,4 +68,5 @@ class AttemptResult:
             "removed": list(self.removed),
             "detail": self.detail,
             **({"extra": self.extra} if self.extra else {}),
+            **self.record,
         }

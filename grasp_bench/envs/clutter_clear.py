@@ -264,11 +264,11 @@ class ClutterClearEnv(gym.Env):
 
     def _attempt(self, action) -> AttemptResult:
         if isinstance(action, PolicyFailure):
-            return AttemptResult(action.outcome, detail=action.reason)
+            return AttemptResult(action.outcome, detail=action.reason, record={"failed_phase": "plan"})
         try:
             grasps = as_grasp_set(action)
         except (GraspBenchError, ValueError, TypeError) as exc:
-            return AttemptResult(Outcome.POLICY_ERROR, detail=f"invalid action: {exc}")
+            return AttemptResult(Outcome.POLICY_ERROR, detail=f"invalid action: {exc}", record={"failed_phase": "plan"})
         seed = executor_seed(self._episode_seed, self._counts.attempts)
         return self._executor.execute(grasps, self._frame.T_world_camera, seed=seed)
 

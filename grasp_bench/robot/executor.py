@@ -15,6 +15,7 @@ episode's decision (``ClutterClearEnv``), after which ``retreat`` sends the robo
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -22,6 +23,7 @@ import numpy as np
 from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import AttemptResult, Outcome
 from grasp_bench.pointcloud import FRANKA_HAND, GripperGeometry
+from grasp_bench.recording.attempt_record import encode_proposals, finger_contacts, grasp_record, top_ranked
 from grasp_bench.robot.config import MIN_CLEARANCE_RISE, MODES, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics, converged
 from grasp_bench.sim.backend import Arm, FloatingHand, Robot, World
@@ -286,6 +288,10 @@ class GraspExecutor:
         self.dt = world.physics.time_step_s
         self._away = False
         """True from an attempt that moved the robot until ``retreat``."""
+        self.observer: Callable[[str], None] | None = None
+        """Called with the phase name ("pregrasp", "approach", "close", "lift", "hold") after every
+        physics step of an attempt, for recordings; it may read the world but must not change it.
+        None (the default): never called, and the attempt steps exactly as it always has."""
 
     # -- helpers -----------------------------------------------------------------------------------
     def _robot_in_contact(self, force_limit: float | None) -> bool:
@@ -299,16 +305,27 @@ class GraspExecutor:
                 return True
         return False
 
-    def _follow(self, plan, duration_s: float, watch_collisions: bool) -> bool:
+    def _step(self, n: int, phase: str) -> None:
+        """``world.step(n)``; one step at a time when an observer watches (the same physics)."""
+        if self.observer is None:
+            self.world.step(n)
+            return
+        for _ in range(n):
+            self.world.step()
+            self.observer(phase)
+
+    def _follow(self, plan, duration_s: float, watch_collisions: bool, phase: str) -> bool:
         """Track a planned line over ``duration_s``, then settle 0.1 s; False on a collision."""
         start = self.motion.start()
         steps = max(1, int(round(duration_s / self.dt)))
         for k in range(1, steps + 1):
             self.motion.command(start, plan, k / steps)
             self.world.step()
+            if self.observer is not None:
+                self.observer(phase)
             if watch_collisions and k % 4 == 0 and self._robot_in_contact(self.config.collision_force_n):
                 return False
-        self.world.step(int(round(0.1 / self.dt)))
+        self._step(int(round(0.1 / self.dt)), phase)
         return True
 
     def _between_fingers(self) -> set[int]:
@@ -335,39 +352,58 @@ class GraspExecutor:
         desc = self.robot.description
         n = len(grasps)
         if n == 0:
-            return AttemptResult(Outcome.NO_GRASP, detail="the policy proposed no grasp")
+            return AttemptResult(Outcome.NO_GRASP, detail="the policy proposed no grasp", record={"failed_phase": "plan"})
+        # What the filter examines, kept exactly in the row (a replay feeds it back; attempt_record).
+        record: dict = {"proposals": encode_proposals(grasps, top_ranked(grasps, cfg.max_candidates))}
         c, n_feasible = self.filter.best(grasps, T_world_camera, desc.fingertip_below_tcp_m, 2 * desc.finger_max_m,
                                          seed=seed)
         base = dict(n_proposed=n, n_feasible=n_feasible)
         if c is None:
-            return AttemptResult(Outcome.UNREACHABLE, detail="no examined grasp clears the table and is reachable", **base)
+            return AttemptResult(Outcome.UNREACHABLE, detail="no examined grasp clears the table and is reachable",
+                                 record={**record, "failed_phase": "filter"}, **base)
         base.update(grasp_rank=c.rank, grasp_width_m=c.grasp_width_m)
+        record["grasp"] = grasp_record(grasps[[c.rank]].transformed(T_world_camera), c.rank, c.T_world_tcp, c.width_m)
+        physics: dict = {}
         z_before = {i: float(self.world.object_pose(i)[2, 3]) for i in self.world.object_indices}
         name = lambda i: self.world.object_spec(i).name  # noqa: E731
 
-        def fail(outcome: Outcome, detail: str, obj: int | None = None) -> AttemptResult:
+        def rise() -> dict[str, float]:
+            """How far each object (by scene index) rose since the attempt began (m)."""
+            return {str(i): round(float(self.world.object_pose(i)[2, 3]) - z_before[i], 6)
+                    for i in self.world.object_indices}
+
+        def fail(outcome: Outcome, detail: str, phase: str, obj: int | None = None) -> AttemptResult:
             extra = {} if obj is None else dict(object_index=obj, object_name=name(obj))
-            return self._finish(AttemptResult(outcome, detail=detail, **extra, **base), z_before)
+            done = {**record, "failed_phase": phase, "physics": physics}
+            return self._finish(AttemptResult(outcome, detail=detail, record=done, **extra, **base), z_before)
 
         # Pre-grasp: the hand is placed there directly (the move from home happens high above the
         # clutter and is not what the benchmark measures); touching anything there is a collision.
         self.motion.place_at_pregrasp(c)
         self.robot.reset_fingers(c.width_m)
         self.world.update_contacts()
+        if self.observer is not None:
+            self.observer("pregrasp")
         if self._robot_in_contact(force_limit=0.0):
-            return fail(Outcome.COLLISION, "the hand touches the scene at the pre-grasp")
+            return fail(Outcome.COLLISION, "the hand touches the scene at the pre-grasp", "pregrasp")
 
         approach = self.motion.plan_line(c.T_world_pregrasp, c.T_world_tcp, self.WAYPOINTS)
         if approach is None:
-            return fail(Outcome.UNREACHABLE, "the straight approach leaves the FR3's reach")
-        if not self._follow(approach, cfg.pregrasp_distance_m / cfg.approach_speed_mps, watch_collisions=True):
-            return fail(Outcome.COLLISION, "contact above the force limit, or with the table, during the approach")
+            return fail(Outcome.UNREACHABLE, "the straight approach leaves the FR3's reach", "approach")
+        if not self._follow(approach, cfg.pregrasp_distance_m / cfg.approach_speed_mps, watch_collisions=True,
+                            phase="approach"):
+            return fail(Outcome.COLLISION, "contact above the force limit, or with the table, during the approach",
+                        "approach")
 
         self.robot.command_fingers(0.0, cfg.grip_force_n)
-        self.world.step(int(round(cfg.close_time_s / self.dt)))
+        self._step(int(round(cfg.close_time_s / self.dt)), "close")
+        indices = self.world.object_indices
+        physics["finger_width_after_close_m"] = round(float(self.robot.finger_width()), 6)
+        physics["contacts_at_close"] = finger_contacts([self.robot.contacts_with_object(i) for i in indices],
+                                                       self.robot.finger_link_ids, indices)
         held = self._between_fingers()
         if not held:
-            return fail(Outcome.EMPTY_CLOSE, "no object between both pads after closing")
+            return fail(Outcome.EMPTY_CLOSE, "no object between both pads after closing", "close")
         target = max(held, key=lambda i: z_before[i])  # the topmost held object if several
 
         T_lift = self.robot.tcp_pose()
@@ -375,19 +411,23 @@ class GraspExecutor:
         T_up[2, 3] += cfg.lift_height_m
         lift = self.motion.plan_line(T_lift, T_up, self.WAYPOINTS)
         if lift is None:
-            return fail(Outcome.UNREACHABLE, "the lift leaves the FR3's reach", target)
-        self._follow(lift, cfg.lift_height_m / cfg.lift_speed_mps, watch_collisions=False)
+            return fail(Outcome.UNREACHABLE, "the lift leaves the FR3's reach", "lift", target)
+        self._follow(lift, cfg.lift_height_m / cfg.lift_speed_mps, watch_collisions=False, phase="lift")
+        physics["rise_after_lift_m"] = rise()
         lifted = self._lifted(z_before)
         if len(lifted) >= 2:
-            return fail(Outcome.DOUBLE, f"objects {sorted(lifted)} came off the table", target)
+            return fail(Outcome.DOUBLE, f"objects {sorted(lifted)} came off the table", "lift", target)
         held_lifted = lifted & self._between_fingers()
         if not held_lifted:
-            return fail(Outcome.SLIPPED, "the object stayed behind during the lift", target)
+            return fail(Outcome.SLIPPED, "the object stayed behind during the lift", "lift", target)
         obj = next(iter(held_lifted))
-        self.world.step(int(round(cfg.hold_time_s / self.dt)))
+        self._step(int(round(cfg.hold_time_s / self.dt)), "hold")
+        physics["rise_after_hold_m"] = rise()
         if obj not in (self._lifted(z_before) & self._between_fingers()):
-            return fail(Outcome.DROPPED, "the object left the fingers during the hold", obj)
-        return self._finish(AttemptResult(Outcome.SUCCESS, object_index=obj, object_name=name(obj), **base), z_before)
+            return fail(Outcome.DROPPED, "the object left the fingers during the hold", "hold", obj)
+        done = {**record, "failed_phase": None, "physics": physics}
+        return self._finish(AttemptResult(Outcome.SUCCESS, object_index=obj, object_name=name(obj), record=done,
+                                          **base), z_before)
 
     def _finish(self, result: AttemptResult, z_before: dict[int, float]) -> AttemptResult:
         """Record what left the table; the robot stays where the attempt ended until ``retreat``."""
