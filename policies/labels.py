@@ -33,6 +33,7 @@ from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.privileged import object_poses_and_meshes
+from grasp_bench.simgraspnet.lattice import snap_centres, snap_rotations
 from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision, grasped_object
 
 __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
@@ -78,6 +79,11 @@ class LabelReplayConfig:
     """``ExecutionModel.max_lever_fraction`` of the masks; set it as the dataset was made."""
     max_plate_tilt_deg: float = ExecutionModel.max_plate_tilt_deg
     """``ExecutionModel.max_plate_tilt_deg`` of the masks (180: no thin-plate rule); set it as the dataset was made."""
+    snap: str = "none"
+    """Quantise each grasp as a GraspSet head must (:mod:`~grasp_bench.simgraspnet.lattice`): ``none``;
+    ``after_mask`` (mask the label grasps, then snap the survivors to the camera's 300 template views x 12
+    angle bins and to the nearest observed point: what a network trained on today's targets can output at
+    best); ``before_mask`` (snap first, then mask the snapped grasps: targets computed on the lattice)."""
     graspnet_masks: bool = False
     """Mask with GraspNet's gripper and table rule (any gripper corner below the table collides) instead
     of :class:`~grasp_bench.simgraspnet.scenes.ExecutionModel`; the diagnostic of what the old labels taught."""
@@ -93,6 +99,7 @@ class LabelReplayConfig:
             "max_closing_slope": 0 < self.max_closing_slope <= 1,
             "max_lever_fraction": self.max_lever_fraction > 0,
             "max_plate_tilt_deg": 0 < self.max_plate_tilt_deg <= 180,
+            "snap": self.snap in ("none", "after_mask", "before_mask"),
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -173,6 +180,8 @@ class LabelReplayPolicy:
                 width = w.max(axis=1)
                 Rw = T[:3, :3] @ R_label[view]
                 cw = transform_points(T, lab.points[pt].astype(np.float64))
+                if cfg.snap == "before_mask":
+                    Rw, cw = snap_rotations(Rw, T_wc), snap_centres(cw, cloud)
                 coll = grasp_collision(cw, Rw, width, scene_pts, model, obj=obj)
                 good = (s > 0) & (s <= cfg.max_mu + 1e-6) & ~coll
                 score = np.where(good, 1.1 - s, 0.0)
@@ -186,6 +195,10 @@ class LabelReplayPolicy:
             return GraspSet.empty()
         rows.sort(key=lambda r: -r[0])  # stable: keeps the graspness order within a score
         rows = rows[: cfg.top_k]
+        if cfg.snap == "after_mask":
+            snapped_R = snap_rotations(np.stack([r[3] for r in rows]), T_wc)
+            snapped_c = snap_centres(np.stack([r[4] for r in rows]), cloud)
+            rows = [(r[0], r[1], r[2], R, c, r[5]) for r, R, c in zip(rows, snapped_R, snapped_c)]
         world = GraspSet.from_components(
             scores=np.array([r[0] for r in rows]), widths=np.array([r[1] for r in rows]),
             depths=np.array([r[2] for r in rows]), rotations=np.stack([r[3] for r in rows]),

@@ -29,6 +29,16 @@ that outputs one constant grasp passes the seed scores above and fails these.
 * ``grasp_valid``: share of labelled seeds whose decoded (view, angle, depth) cell is a label grasp;
   ``width_mae_m``: mean absolute width error on those.
 
+What the closed loop executes is the top of the ranking, not the average seed, so the 50 best-scored
+decoded grasps of a view are also looked up in the labels (seeds within 5 mm of a label point):
+
+* ``top50_good``: share of them whose decoded cell is a label grasp (collision-free, within the masks);
+* ``top50_collision``: share whose decoded cell the labels mark as colliding (scene or execution masks);
+* ``seed_views_distinct``: distinct predicted views over all seeds of a view (a view head that has
+  collapsed to a constant gives 1 whatever the objects);
+* ``label_view_seeds``: share of seeds that have any labelled view at all, the density of the view head's
+  supervision (a property of the data, not of the model).
+
 ``object_fraction`` (the share of object points) is the accuracy of calling every point table. Run on views
 the model has not trained on (``dataset make`` with other seeds) to measure generalisation.
 """
@@ -90,6 +100,10 @@ class CheckpointScore:
     grasp_valid: float = float("nan")
     width_mae_m: float = float("nan")
     labelled_seeds: int = 0
+    top50_good: float = float("nan")
+    top50_collision: float = float("nan")
+    seed_views_distinct: float = float("nan")
+    label_view_seeds: float = float("nan")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -175,6 +189,7 @@ class _HeadTally:
         self.pred_score, self.label_score, self.width_err = [], [], []
         self.top1_good, self.top1_chance, self.top5 = [], [], []
         self.valid: list[bool] = []
+        self.top_good, self.top_coll, self.seed_views, self.label_dense = [], [], [], []
 
     def add(self, model, sample: dict, voxels) -> None:
         from grasp_bench.policies.neural.models import NUM_DEPTH
@@ -198,6 +213,16 @@ class _HeadTally:
         seed_xyz = pred.seed_xyz.double().numpy()
         labels = _seed_labels(sample, seed_xyz, view_idx)
         angle, depth = _decoded_cells(model, pred)
+        self.seed_views.append(len(np.unique(view_idx)))
+        self.label_dense.append(float((labels["valid"] & (labels["view"].max(axis=1) > 0)).mean()))
+        a_all, d_all = np.minimum(angle, NUM_ANGLES - 1), np.minimum(depth, NUM_DEPTH - 1)
+        seeds = np.arange(len(angle))
+        cell_good = ((angle < NUM_ANGLES) & (depth < NUM_DEPTH) & (labels["mu"][seeds, a_all, d_all] > 0)
+                     & ~labels["collision"][seeds, a_all, d_all] & (labels["width"][seeds, a_all, d_all] <= 0.1))
+        top_lab = top[labels["valid"][top]]
+        if len(top_lab):
+            self.top_good.append(cell_good[top_lab])
+            self.top_coll.append(labels["collision"][top_lab, a_all[top_lab], d_all[top_lab]])
         lab = labels["valid"] & (labels["view"].max(axis=1) > 0)
         if not lab.any():
             return
@@ -234,6 +259,9 @@ class _HeadTally:
             "view_top5_recall": mean(self.top5),
             "grasp_valid": float(np.mean(self.valid)) if self.valid else float("nan"),
             "width_mae_m": mean(self.width_err), "labelled_seeds": len(self.valid),
+            "top50_good": mean(self.top_good), "top50_collision": mean(self.top_coll),
+            "seed_views_distinct": float(np.mean(self.seed_views)) if self.seed_views else float("nan"),
+            "label_view_seeds": float(np.mean(self.label_dense)) if self.label_dense else float("nan"),
         }
 
 
