@@ -137,3 +137,23 @@ def test_bad_env_arguments_are_clear_errors():
     env = gym.make("ClutterClear-Delicate-v0")
     with pytest.raises(ConfigError, match="unknown reset options"):
         env.reset(seed=0, options={"scenario": 1})
+
+
+def test_no_frame_is_rendered_after_the_last_attempt(monkeypatch):
+    """The step that ends an episode (here truncated: two failures in a row) renders nothing: its
+    observation is the last frame the policy saw; every step before it renders the next frame."""
+    from grasp_bench.envs.clutter_clear import ClutterClearEnv
+
+    env = ClutterClearEnv(suite="delicate", executor_mode="floating")
+    captures = []
+    capture = type(env.camera).capture  # a frozen dataclass: count the calls on its class
+    monkeypatch.setattr(type(env.camera), "capture", lambda *a, **k: captures.append(1) or capture(*a, **k))
+    try:
+        env.reset(seed=0, options={"scene": 0})
+        obs, _, _, truncated, _ = env.step(PolicyFailure("first"))
+        assert not truncated and len(captures) == 2
+        last, _, _, truncated, _ = env.step(PolicyFailure("second"))
+        assert truncated and len(captures) == 2
+        assert np.array_equal(last["depth"], obs["depth"]) and last["depth"] is not obs["depth"]
+    finally:
+        env.close()

@@ -63,7 +63,9 @@ class ClutterClearEnv(gym.Env):
     ``attempt`` (the AttemptResult) and the
     ``size_class`` of the object it concerned.
     Episode end: ``terminated`` when the table is clear, ``truncated`` at two failures in a row or the
-      attempt cap (the registered ``max_episode_steps`` is the default cap of the largest table);
+      attempt cap (the registered ``max_episode_steps`` is the default cap of the largest table).
+      The observation of the step that ends an episode is the last frame again (no frame is rendered
+      after the last attempt: nothing would plan on it);
       ``step()`` before ``reset()``, after the episode ended or after a ``reset()`` that raised raises
       ``gymnasium.error.ResetNeeded``. Bad constructor arguments raise ``ConfigError`` (or the
       object-set / scene error naming the problem) at construction, not at the first reset.
@@ -251,7 +253,7 @@ class ClutterClearEnv(gym.Env):
         self._executor.retreat()
         self._counts, status = self.evaluate(result)
         self._episode_over = status.terminated or status.truncated
-        if not status.terminated:
+        if not self._episode_over:  # a frame after the last attempt would never be seen: not rendered
             self._capture()
         info = {
             "attempt": result.to_dict(),
