@@ -108,8 +108,8 @@ def test_a_sampled_action_is_executed_and_the_obs_dict_round_trips():
     assert set(back) == set(obs) and all(np.array_equal(back[k], obs[k]) and back[k].dtype == obs[k].dtype
                                          for k in obs)
     assert env.observation_space.contains(back)
-    frame = env.render()
-    assert frame.shape == obs["rgb"].shape and frame.dtype == np.uint8 and frame.std() > 0
+    frame = env.render()  # the viewer camera's frame (robot included), not the policy's camera
+    assert frame.shape == (360, 640, 3) and frame.dtype == np.uint8 and frame.std() > 0
     env.action_space.seed(0)
     _, _, _, _, info = env.step(env.action_space.sample())
     assert info["attempt"]["outcome"] not in ("policy_error", "no_grasp_proposed"), info["attempt"]
@@ -138,7 +138,9 @@ def test_a_plain_gym_loop_reproduces_the_committed_rows(policy_name):
     steps = _gym_loop_rows(env, GymPolicy(make_policy(policy_name)), scene=0, seed=0)
     env.close()
     committed = read_rows(RESULTS / policy_name / EPISODES_FILE)
-    assert steps and _attempt_rows(committed, 0, 0, steps[0]) == steps
+    # The rows gained replay fields (issue 16: grasp, proposals, phase, physics); the old ones must not change.
+    keys = [k for k in steps[0] if k in next(r for r in committed if r["kind"] == "attempt")]
+    assert steps and _attempt_rows(committed, 0, 0, keys) == [{k: s[k] for k in keys} for s in steps]
 
 
 def test_record_episode_statistics_and_the_time_limit():

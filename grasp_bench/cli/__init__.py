@@ -142,6 +142,13 @@ def cmd_evaluate(args) -> int:
         policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench,
     )
     total, _ = _planned_episodes(config, Path(args.out), args.resume)
+    recording = {}
+    if args.record:  # rerun / video files of every episode under --out (grasp_bench.recording)
+        from grasp_bench.recording.recorder import make_recorder
+
+        if args.jobs != 1:
+            raise GraspBenchError("--record runs in one process: drop --jobs (or pass --jobs 1)")
+        recording = {"recorder": make_recorder(args.record, Path(args.out))}
     progress = EpisodeProgress(total, f"{args.policy} on {config.suite}", quiet=args.quiet)
     try:
         if args.jobs != 1:  # episodes across worker processes; the same rows, in the same order
@@ -151,7 +158,7 @@ def cmd_evaluate(args) -> int:
 
             run_suite = partial(run_suite_jobs, jobs=args.jobs)
         summary = run_suite(policy, config, Path(args.out), resume=args.resume, overwrite=args.overwrite,
-                            on_attempt=progress.on_attempt, on_episode=progress.on_episode)
+                            on_attempt=progress.on_attempt, on_episode=progress.on_episode, **recording)
     finally:
         progress.close()
     print(render_markdown([(args.policy, summary)]))
@@ -293,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out (the old files move to NAME.old once the new run starts)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress (otherwise a bar on a terminal, one line per episode on stderr elsewhere)")
+    from grasp_bench.cli.replay import add_record_argument, add_replay_parser
+    add_record_argument(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("checkpoint", help="inspect a neural-policy checkpoint before spending a CI job on it")
@@ -329,6 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sensor_stats_parser(sub)
     from grasp_bench.cli.plot import add_plot_parser
     add_plot_parser(sub)
+    add_replay_parser(sub)
     return parser
 
 

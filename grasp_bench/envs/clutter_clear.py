@@ -71,7 +71,11 @@ class ClutterClearEnv(gym.Env):
       object-set / scene error naming the problem) at construction, not at the first reset.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+    # rgb_array: the viewer camera's frame of the scene now (robot included); rgb_array_list: also the
+    # frames through every attempt since the last render() (grasp_bench.recording.viewer).
+    metadata = {"render_modes": ["rgb_array", "rgb_array_list"], "render_fps": 2}
+    VIEWER_FPS = 15
+    """Frames per simulated second that rgb_array_list keeps during an attempt."""
 
     def __init__(
         self,
@@ -127,6 +131,13 @@ class ClutterClearEnv(gym.Env):
         self._executor = None
         self._kinematics = None
         self._frame = None
+        self._observers: list = []
+        """Callables run with the phase name after every physics step of an attempt (``add_observer``)."""
+        self._viewer = None  # the render() camera, built at the first render
+        self._viewer_frames: list[np.ndarray] = []
+        self._viewer_steps = 0
+        if render_mode == "rgb_array_list":
+            self._observers.append(self._keep_viewer_frame)
         self._counts = EpisodeCounts()
         self._scene_spec = None
         self._object_set = None
@@ -176,6 +187,8 @@ class ClutterClearEnv(gym.Env):
         if self.config.executor.mode == "arm" and self._kinematics is None:
             self._kinematics = FR3Kinematics(self.robot_description)
         self._executor = GraspExecutor(self._world, self._robot, self.config.executor, self._kinematics)
+        self._executor.observer = self._notify if self._observers else None  # None: recording costs nothing
+        self._viewer_frames, self._viewer_steps = [], 0
         self._scene_spec = spec
         self._object_set = object_set
         # One generator per consumer, derived from the episode seed (the policy's seed goes in info).
@@ -274,10 +287,62 @@ class ClutterClearEnv(gym.Env):
         seed = executor_seed(self._episode_seed, self._counts.attempts)
         return self._executor.execute(grasps, self._frame.T_world_camera, seed=seed)
 
+    # -- watching (recordings, render) ------------------------------------------------------------
+    def add_observer(self, observer) -> None:
+        """Call ``observer(phase)`` after every physics step of each attempt (phase: "pregrasp",
+        "approach", "close", "lift", "hold"). For recordings: an observer may read ``sim_state()`` but
+        must change nothing, so a watched episode gives the same rows as one that is not."""
+        self._observers.append(observer)
+        if self._executor is not None:
+            self._executor.observer = self._notify
+
+    def remove_observer(self, observer) -> None:
+        """Stop calling an observer added by ``add_observer``."""
+        self._observers.remove(observer)
+        if self._executor is not None and not self._observers:
+            self._executor.observer = None
+
+    def _notify(self, phase: str) -> None:
+        for observer in self._observers:
+            observer(phase)
+
+    def sim_state(self):
+        """The simulated scene now (``grasp_bench.recording.sim_state.SimState``: object and robot link
+        poses, finger contacts), world frame; read-only. None before the first reset."""
+        from grasp_bench.recording.sim_state import read_sim_state
+
+        return None if self._world is None else read_sim_state(self._world, self._robot)
+
+    def scene_meshes(self) -> list:
+        """The table (segment 0) and each object (segment index + 1) as ``MeshInstance`` values at their
+        world poses now; empty before the first reset."""
+        return [] if self._world is None else self._world.mesh_instances()
+
+    def _viewer_frame(self) -> np.ndarray:
+        if self._viewer is None:
+            from grasp_bench.recording.viewer import ViewerCamera
+
+            self._viewer = ViewerCamera.for_robot(self.robot_description)
+        return self._viewer.render(self.scene_meshes(), self.sim_state())
+
+    def _keep_viewer_frame(self, phase: str) -> None:
+        self._viewer_steps += 1
+        every = max(1, round(1.0 / (self.VIEWER_FPS * self.config.physics.time_step_s)))
+        if self._viewer_steps % every == 0:
+            self._viewer_frames.append(self._viewer_frame())
+
     def render(self):
-        if self.render_mode == "rgb_array" and self._frame is not None:
-            return self._frame.rgb.copy()
-        return None
+        """``rgb_array``: H x W x 3 uint8 from a viewer camera beside the table that shows the robot (the
+        policy's camera is unchanged), rendered now, so the frame after the last attempt is fresh.
+        ``rgb_array_list``: the frames kept through the attempts since the last call (``VIEWER_FPS``
+        per simulated second), then the one of now. None without a render mode or a scene."""
+        if self.render_mode is None or self._world is None:
+            return None
+        frame = self._viewer_frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        frames, self._viewer_frames = [*self._viewer_frames, frame], []
+        return frames
 
     def close(self) -> None:
         if self._world is not None:

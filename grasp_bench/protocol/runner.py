@@ -166,14 +166,16 @@ def _suite_scenes(config: RunConfig) -> list[int]:
     return scenes
 
 
-def make_env(config: RunConfig, privileged: bool = False):
-    """The registered Gym env that ``config`` describes (``privileged``: ground truth in ``info``)."""
+def make_env(config: RunConfig, privileged: bool = False, render_mode: str | None = None):
+    """The registered Gym env that ``config`` describes (``privileged``: ground truth in ``info``;
+    ``render_mode``: the env's, for recordings)."""
     import gymnasium as gym
 
     env_id = "ClutterClear-Pile-v0" if config.suite == "pile" else "ClutterClear-Delicate-v0"
     # The env applies the attempt cap itself (protocol.max_attempts); the spec's TimeLimit, meant for
     # plain Gym loops, must not cut a run whose configured cap is above it.
-    return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged, max_episode_steps=-1)
+    return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged, max_episode_steps=-1,
+                    render_mode=render_mode)
 
 
 def _check_out_dir(out_dir: Path) -> None:
@@ -281,6 +283,7 @@ def run_suite(
     overwrite: bool = False,
     on_attempt: Callable[[dict], None] | None = None,
     on_episode: Callable[[dict], None] | None = None,
+    recorder=None,
 ) -> dict:
     """Evaluate ``policy`` on every (scene, seed) of ``config``; returns the summary dict.
 
@@ -294,7 +297,8 @@ def run_suite(
     ``overwrite`` starts afresh, moving the old files aside once the new run has started. Without
     either, an existing result folder is an error. A run that fails before its first row leaves
     ``out_dir`` untouched. ``on_attempt`` and ``on_episode`` receive each attempt's and each episode's
-    row once it is written (the CLI's progress).
+    row once it is written (the CLI's progress). ``recorder`` (``grasp_bench.recording.recorder``)
+    watches every episode (rerun, video); None records nothing and costs nothing.
     """
     out_dir = Path(out_dir)
     scenes = _suite_scenes(config)
@@ -302,7 +306,8 @@ def run_suite(
     if not hasattr(policy, "plan"):  # a spec: built in its worker, where a stuck call can be stopped
         policy = PolicyWorker(policy, config.bench.protocol.plan_timeout_s, name=config.policy)
     try:
-        env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)))
+        env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)),
+                       render_mode=None if recorder is None else recorder.render_mode)
     except BaseException:
         _close_policy(policy)
         raise
@@ -311,7 +316,7 @@ def run_suite(
             for seed in config.seeds:
                 if (scene, seed) in done:
                     continue
-                for row in run_episode(env, policy, config, scene, seed):
+                for row in run_episode(env, policy, config, scene, seed, recorder):
                     writer.write(row)
                     callback = on_attempt if row["kind"] == "attempt" else on_episode
                     if callback is not None:
@@ -346,12 +351,15 @@ def _policy_fault(exc: BaseException, during: str = "") -> tuple[object, str | N
     return PolicyFailure(f"{during}{type(exc).__name__}: {exc}".strip()[:500]), traceback.format_exc(limit=3)
 
 
-def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterator[dict]:
+def run_episode(env, policy, config: RunConfig, scene: int, seed: int, recorder=None) -> Iterator[dict]:
     """One episode through the public Gym API: yields each attempt's row as it happens, then the
     episode's row. Every fact in a row comes from the env's ``info``; this loop only times and writes.
-    A policy fault (in ``reset`` or ``plan``) fails the attempts it concerns, never the run."""
+    A policy fault (in ``reset`` or ``plan``) fails the attempts it concerns, never the run.
+    ``recorder`` (``grasp_bench.recording.recorder.EpisodeRecorder``) sees the episode; None: nothing."""
     reset_seed = env_reset_seed(config.suite, scene, seed)
     obs, info = env.reset(seed=reset_seed, options={} if config.suite == "pile" else {"scene": scene})
+    if recorder is not None:
+        recorder.start_episode(env, f"{config.policy}-scene{scene}-seed{seed}", info)
     reset_fault = None
     try:
         policy.reset(policy_seed(scene, seed))
@@ -371,12 +379,18 @@ def run_episode(env, policy, config: RunConfig, scene: int, seed: int) -> Iterat
             except POLICY_FAULTS as exc:  # a faulty policy fails this attempt, never the run
                 action, tb = _policy_fault(exc)
         t1 = time.perf_counter()
+        if recorder is not None:
+            recorder.before_step(observation, action)
         obs, _, terminated, truncated, info = env.step(action)
         timing = {"plan_s": round(t1 - t0, 4), "step_s": round(time.perf_counter() - t1, 4)}
         done = terminated or truncated
         row = {"kind": "attempt", **head, "attempt": info["attempts"] - 1, **info["attempt"],
                "size_class": info["size_class"], "objects_remaining": info["objects_remaining"], "timing": timing}
+        if recorder is not None:
+            recorder.after_step(row)
         yield row if tb is None else {**row, "traceback": tb}
+    if recorder is not None:
+        recorder.end_episode()
     yield {
         "kind": "episode", **head, "scene_spec": first["scene"],
         "objects_initial": info["objects_initial"], "objects_removed_by_success": info["successes"],

@@ -81,6 +81,10 @@ class Robot(Protocol):
     def tcp_pose(self) -> np.ndarray:
         """World pose of the TCP (z = approach, y = finger motion)."""
 
+    def link_poses(self) -> dict[str, np.ndarray]:
+        """World pose (4 x 4) of every link frame, by URDF link name (recordings and the viewer camera
+        only; the executor never asks)."""
+
     def reset_fingers(self, width_m: float) -> None:
         """Teleport the fingers to an opening of ``width_m`` and hold it."""
 

@@ -46,6 +46,7 @@ class PyBulletFrankaHand:
         self.finger_joint_ids = [joints[n] for n in description.finger_joints]
         self.finger_link_ids = [links[n] for n in description.finger_links]
         self.tcp_link_id = links[description.tcp_link]
+        self._link_ids = dict(links)
         for link in self.finger_link_ids:
             c.changeDynamics(self.body_id, link, lateralFriction=FINGER_FRICTION,
                              spinningFriction=FINGER_SPINNING_FRICTION)
@@ -62,6 +63,21 @@ class PyBulletFrankaHand:
         """World pose (4 x 4) of a link frame of the body."""
         state = self.world.client.getLinkState(self.body_id, link_id, computeForwardKinematics=True)
         return pose_to_matrix(state[4], state[5])
+
+    def link_poses(self) -> dict[str, np.ndarray]:
+        """World pose (4 x 4) of every URDF link frame of the body, by link name (read-only: for
+        recordings and the viewer camera). The base link's frame is its inertial frame (what PyBullet
+        reports) moved back by the URDF's inertial offset."""
+        c = self.world.client
+        poses = {}
+        for name, link in self._link_ids.items():
+            if link == -1:
+                position, quaternion = c.getBasePositionAndOrientation(self.body_id)
+                info = c.getDynamicsInfo(self.body_id, -1)
+                poses[name] = pose_to_matrix(position, quaternion) @ np.linalg.inv(pose_to_matrix(info[3], info[4]))
+            else:
+                poses[name] = self.link_pose(link)
+        return poses
 
     def tcp_pose(self) -> np.ndarray:
         """World pose of the TCP (z = approach, y = finger motion)."""

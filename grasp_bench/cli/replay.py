@@ -1,0 +1,58 @@
+"""`grasp-bench replay RUN --scene K --seed S [--attempt N] [--record rerun video]`: the command-line face
+of protocol/replay.py (hooked into cli.build_parser), and the ``--record`` flag shared with `evaluate`.
+
+Exit codes: 0 the replay reproduced every recorded attempt; 1 it did not (the differing fields are
+printed) or the run cannot be replayed (said in one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+EXIT_OK, EXIT_DIFFERS = 0, 1
+
+
+def add_record_argument(parser: argparse.ArgumentParser) -> None:
+    """``--record KIND [KIND ...]`` (rerun, video): recordings of every episode, written under --out."""
+    from grasp_bench.recording.recorder import RECORD_KINDS
+
+    parser.add_argument("--record", nargs="+", default=[], choices=RECORD_KINDS, metavar="KIND",
+                        help=f"record every episode: {', '.join(RECORD_KINDS)} (rerun: OUT/rerun/*.rrd, open with "
+                             "`rerun FILE`; video: OUT/videos/*.mp4 from a viewer camera that shows the robot)")
+
+
+def cmd_replay(args) -> int:
+    """Run ``grasp-bench replay``; prints each attempt, recorded against replayed."""
+    from grasp_bench.protocol.replay import replay_episode
+    from grasp_bench.recording.recorder import make_recorder
+
+    out = Path(args.out)
+    recorder = make_recorder(args.record, out)
+    result = replay_episode(Path(args.run), args.scene, args.seed, attempt=args.attempt,
+                            rerun_policy=args.rerun_policy, recorder=recorder)
+    print(f"replay of {args.run} scene {args.scene} seed {args.seed} from the {result.source}:")
+    for a in result.attempts:
+        replayed = a.replayed["outcome"] if a.replayed else "-"
+        verdict = "reproduced" if not a.differences else "DIFFERS: " + "; ".join(a.differences[:4])
+        print(f"  attempt {a.attempt}: recorded {a.recorded['outcome']}, replayed {replayed} ({verdict})")
+    for member in (recorder.members if recorder is not None else []):
+        for path in member.paths:
+            print(f"recording: {path}")
+    return EXIT_OK if result.reproduced else EXIT_DIFFERS
+
+
+def add_replay_parser(sub) -> None:
+    p = sub.add_parser("replay", help="rebuild one recorded episode from its seed, execute it again and check that "
+                                      "it gives the recorded attempts; optionally record it")
+    p.add_argument("run", metavar="RUN", help="a result folder written by `grasp-bench evaluate`")
+    p.add_argument("--scene", type=int, required=True, help="scene index of the episode")
+    p.add_argument("--seed", type=int, required=True, help="evaluation seed of the episode")
+    p.add_argument("--attempt", type=int, default=None, metavar="N",
+                   help="stop after attempt N (0-based; the attempts before it are replayed to rebuild the state)")
+    p.add_argument("--rerun-policy", action="store_true",
+                   help="ask the run's policy again instead of replaying the grasps the rows carry "
+                        "(rows written before they carried grasps always use the policy)")
+    add_record_argument(p)
+    p.add_argument("--out", default="replays", help="folder for the recordings (default: ./replays)")
+    p.set_defaults(func=cmd_replay)

@@ -1,0 +1,196 @@
+"""Replay one episode of a result folder: rebuild its exact state from the seed and execute it again.
+
+An episode is ``(scene, seed)``: the env's reset rebuilds the same settled scene and the same sensor
+and executor streams (``grasp_bench.seeding``), so executing the same grasps again gives the same
+attempts, bit for bit. The grasps come from the rows themselves when they carry their ``proposals``
+block (``recording/attempt_record.py``; no policy, weights or GPU needed), or from the run's policy,
+rebuilt from run.json / summary.json and reseeded as the runner seeds it (rows written before the
+block existed, or ``rerun_policy=True``). Each replayed row is compared with the recorded one, field by
+field (timings and tracebacks aside): the replay reproduces the episode when none differs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from grasp_bench.config import BenchConfig, recorded_settings, with_overrides
+from grasp_bench.errors import ConfigError, ResultsError
+from grasp_bench.grasp import GRASP_ARRAY_LEN, GraspSet
+from grasp_bench.protocol.runner import EPISODES_FILE, RUN_JSON, SUMMARY_JSON, RunConfig, make_env, read_rows, run_episode
+
+__all__ = ["AttemptReplay", "EpisodeReplay", "RecordedPolicy", "load_run_config", "recorded_action", "replay_episode"]
+
+IGNORED_KEYS = frozenset({"timing", "traceback"})
+"""Row fields a replay does not reproduce: wall-clock timings and a policy's own traceback text."""
+
+
+@dataclass(frozen=True)
+class AttemptReplay:
+    """One attempt: its recorded row and the row the replay produced (None: the replay ended before)."""
+
+    recorded: dict
+    replayed: dict | None
+
+    @property
+    def attempt(self) -> int:
+        return int(self.recorded["attempt"])
+
+    @property
+    def differences(self) -> list[str]:
+        """Each recorded field the replay gave otherwise, as "field: recorded -> replayed"."""
+        if self.replayed is None:
+            return ["the replayed episode ended before this attempt"]
+        return [f"{key}: {value!r} -> {self.replayed.get(key)!r}" for key, value in sorted(self.recorded.items())
+                if key not in IGNORED_KEYS and self.replayed.get(key) != value]
+
+
+@dataclass(frozen=True)
+class EpisodeReplay:
+    """What replaying ``(scene, seed)`` of a run gave, attempt by attempt."""
+
+    run: Path
+    scene: int
+    seed: int
+    source: str
+    """"recorded grasps" (the rows' proposals) or "policy" (the run's policy, rebuilt)."""
+    attempts: list[AttemptReplay]
+
+    @property
+    def reproduced(self) -> bool:
+        """True when every replayed attempt equals its recorded row."""
+        return all(not a.differences for a in self.attempts)
+
+
+def load_run_config(run_dir: Path) -> RunConfig:
+    """The RunConfig a result folder was run with (run.json, else summary.json; both formats)."""
+    run_dir = Path(run_dir)
+    for name in (RUN_JSON, SUMMARY_JSON):
+        path = run_dir / name
+        if path.is_file():
+            try:
+                config = json.loads(path.read_text(encoding="utf-8"))["config"]
+            except (json.JSONDecodeError, KeyError) as exc:
+                raise ResultsError(f"{path} does not say what was run ({exc}); replay needs run.json or "
+                                   f"summary.json as `grasp-bench evaluate` writes them") from exc
+            settings = recorded_settings(config, fill_defaults=False)
+            bench = with_overrides(BenchConfig(), settings)
+            return RunConfig(policy=config["policy"], seeds=tuple(config["seeds"]),
+                             scenes=None if config.get("scenes") is None else tuple(config["scenes"]),
+                             policy_options=dict(config.get("policy_options") or {}),
+                             checkpoint=config.get("checkpoint"), bench=bench)
+    raise ConfigError(f"{run_dir} holds neither {RUN_JSON} nor {SUMMARY_JSON}; pass a folder written by "
+                      f"`grasp-bench evaluate`")
+
+
+def recorded_action(row: dict):
+    """The action that gives ``row``'s attempt again: the recorded policy failure, an empty set, or a
+    GraspSet of ``n_proposed`` rows whose examined top holds the recorded proposals at their original
+    indices (the other rows score below all of them, so the filter never examines them). None when the
+    row predates the ``proposals`` block and needs grasps."""
+    from grasp_bench.envs.clutter_clear import PolicyFailure
+    from grasp_bench.outcome import Outcome
+    from grasp_bench.recording.attempt_record import decode_proposals
+
+    outcome = Outcome(row["outcome"])
+    if outcome in (Outcome.POLICY_ERROR, Outcome.POLICY_TIMEOUT):
+        return PolicyFailure(row.get("detail", ""), outcome)
+    if outcome is Outcome.NO_GRASP:
+        return GraspSet.empty()
+    block = row.get("proposals")
+    if block is None:
+        return None
+    top = decode_proposals(block)
+    n = int(row["n_proposed"])
+    filler = np.zeros(GRASP_ARRAY_LEN)
+    filler[[0, 1, 2, 3]] = (float(top.scores.min()) - 1.0, 0.02, 0.02, 0.02)  # score, width, height, depth
+    filler[4:13] = np.eye(3).ravel()
+    filler[13:16] = (0.0, 0.0, 1.0)
+    filler[16] = -1.0
+    rows = np.tile(filler, (n, 1))
+    rows[np.asarray(block["index"], dtype=int)] = top.array
+    return GraspSet(rows)
+
+
+class RecordedPolicy:
+    """A policy that plays back the recorded actions of an episode's attempt rows, in order."""
+
+    requires_privileged = False
+
+    def __init__(self, rows: list[dict]):
+        self._actions = [recorded_action(r) for r in rows]
+        self._next = 0
+
+    @property
+    def complete(self) -> bool:
+        """True when every row carries what its action needs."""
+        return all(a is not None for a in self._actions)
+
+    def reset(self, seed: int) -> None:
+        """Start again from the episode's first attempt (the seed is not needed: nothing is drawn)."""
+        self._next = 0
+
+    def plan(self, observation):
+        """The next recorded action (camera frame, as the policy returned it)."""
+        if self._next >= len(self._actions):
+            raise ResultsError("the replay asked for more attempts than the episode recorded")
+        action = self._actions[self._next]
+        self._next += 1
+        return action
+
+
+def _episode_rows(run_dir: Path, scene: int, seed: int) -> list[dict]:
+    rows_path = Path(run_dir) / EPISODES_FILE
+    if not rows_path.is_file():
+        raise ConfigError(f"{run_dir} holds no {EPISODES_FILE}; pass a folder written by `grasp-bench evaluate`")
+    rows = read_rows(rows_path)
+    attempts = sorted((r for r in rows if r.get("kind") == "attempt" and (r.get("scene"), r.get("seed")) == (scene, seed)),
+                      key=lambda r: r["attempt"])
+    if not attempts:
+        held = sorted({(r.get("scene"), r.get("seed")) for r in rows if r.get("kind") == "episode"}, key=str)
+        raise ConfigError(f"{run_dir} holds no attempts of scene {scene}, seed {seed}; it holds (scene, seed) "
+                          f"{held[:12]}{' ...' if len(held) > 12 else ''}")
+    return attempts
+
+
+def replay_episode(run_dir: Path, scene: int, seed: int, attempt: int | None = None, rerun_policy: bool = False,
+                   recorder=None) -> EpisodeReplay:
+    """Replay ``(scene, seed)`` of ``run_dir`` up to ``attempt`` (0-based; None: the whole episode)
+    and compare each attempt with its row. ``rerun_policy``: ask the run's policy again even where the
+    rows carry their grasps. ``recorder`` (``grasp_bench.recording.recorder``) watches the replay."""
+    run_dir = Path(run_dir)
+    config = load_run_config(run_dir)
+    recorded = _episode_rows(run_dir, scene, seed)
+    if attempt is not None:
+        if not 0 <= attempt < len(recorded):
+            raise ConfigError(f"scene {scene}, seed {seed} of {run_dir} has attempts 0..{len(recorded) - 1}; "
+                              f"got --attempt {attempt}")
+        recorded = recorded[: attempt + 1]
+    policy = RecordedPolicy(recorded)
+    source = "recorded grasps"
+    if rerun_policy or not policy.complete:
+        from grasp_bench.protocol.worker import PolicySpec
+
+        policy = PolicySpec(config.policy, config.policy_options, config.checkpoint)()
+        source = "policy"
+    env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)),
+                   render_mode=None if recorder is None else recorder.render_mode)
+    replayed: list[dict] = []
+    episode = run_episode(env, policy, config, scene, seed, recorder)
+    try:
+        for row in episode:
+            if row["kind"] != "attempt":
+                break
+            replayed.append(row)
+            if len(replayed) == len(recorded):
+                break
+    finally:
+        episode.close()
+        if recorder is not None:
+            recorder.end_episode()  # a replay stopped at --attempt never reaches the episode's end
+        env.close()
+    pairs = [AttemptReplay(r, replayed[i] if i < len(replayed) else None) for i, r in enumerate(recorded)]
+    return EpisodeReplay(run=run_dir, scene=scene, seed=seed, source=source, attempts=pairs)
