@@ -32,6 +32,7 @@ _INTERRUPTED = {
     "compare": "rows written so far are kept (rerun with --resume)",
     "dataset": "finished scenes and object labels are kept (rerun the same command to continue)",
     "train": "checkpoints saved so far are kept (rerun with --resume to continue)",
+    "sweep": "finished episodes of every cell are kept (rerun the same sweep to finish it)",
 }
 """What a Ctrl-C leaves behind, by command."""
 
@@ -338,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_sensor_stats_parser(sub)
     from grasp_bench.cli.plot import add_plot_parser
     add_plot_parser(sub)
+    from grasp_bench.cli.sweep import add_sweep_parser
+    add_sweep_parser(sub)
     add_replay_parser(sub)
     return parser
 
