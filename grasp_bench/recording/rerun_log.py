@@ -186,9 +186,8 @@ class RerunRecorder:
                                          principal_point=[K.cx, K.cy]))
         s.log("world/camera/depth", rr.DepthImage(observation.depth, meter=1.0))
         s.log("world/camera/rgb", rr.Image(observation.rgb))
-        stride = np.zeros_like(observation.depth)
-        stride[::_POINT_STRIDE, ::_POINT_STRIDE] = observation.depth[::_POINT_STRIDE, ::_POINT_STRIDE]
-        points = transform_points(T, depth_to_points(stride, K))
+        organised = depth_to_points(observation.depth, K)[::_POINT_STRIDE, ::_POINT_STRIDE].reshape(-1, 3)
+        points = transform_points(T, organised[np.isfinite(organised).all(axis=1)])
         s.log("world/points", rr.Points3D(points, radii=0.0015, colors=[150, 150, 150]))
         try:
             grasps = as_grasp_set(action)
