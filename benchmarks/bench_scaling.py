@@ -1,13 +1,16 @@
 """Attempts per second against the number of local worker processes (``evaluate --jobs N``).
 
-    python benchmarks/bench_scaling.py [--workers 1 2] [--policy antipodal] [--seeds 0 1]
-                                       [--rounds 1] [--out results/bench_scaling.json]
+    python benchmarks/bench_scaling.py [--workers 1 2 ...] [--policy antipodal] [--seeds 0 1 ...]
+                                       [--rounds 1] [--scene-cache warm|off] [--out results/bench_scaling.json]
 
 Each point is one full ``run_suite_jobs`` of the delicate suite (every scene x ``--seeds``) with that
 many workers, timed from the call to the summary: worker start-up (imports, the policy's own worker)
 included, as a user sees it. Efficiency is the speed-up over one worker divided by the workers. The
-worker counts are an argument, so the same script measures a bigger machine unchanged (pass e.g.
-``--workers 1 2 4 8 16`` and enough seeds to keep every worker busy). ``--rounds`` repeats the sweep,
+defaults fit the machine the script runs on, so it measures a bigger one unchanged: workers 1, 2, 4, ...
+up to the core count (and the core count itself), and enough seeds that the largest count gets at least
+two episodes per worker (5 scenes a seed; on 2 cores: workers 1 2, seeds 0 1). Settled scenes come from a
+private cache warmed before the first timed run (``--scene-cache warm``), so every point does the same
+work; ``--scene-cache off`` settles in every reset, as before the cache. ``--rounds`` repeats the sweep,
 alternating the worker counts, and keeps each count's fastest run. The rows of every run are checked
 against the first (timings aside): a parallel run must write the serial run's rows.
 Issue 15's target on the 2-core machine: ~1.8x with 2 workers.
@@ -27,12 +30,42 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+SCENES_PER_SEED = 5
+"""Episodes one seed of the delicate suite plays."""
+
+
+def default_workers(cores: int) -> list[int]:
+    """1, 2, 4, ... up to ``cores``, and ``cores`` itself: the points of a scaling curve on this machine."""
+    counts = [1]
+    while counts[-1] * 2 <= cores:
+        counts.append(counts[-1] * 2)
+    return counts if counts[-1] == cores else [*counts, cores]
+
+
+def warm_scene_cache(config) -> None:
+    """Settle every (scene, seed) of ``config`` once into the cache that GRASP_BENCH_CACHE names, by the
+    env's own reset, so no timed run pays for a settle the others skip."""
+    from grasp_bench.protocol.runner import _suite_scenes, make_env
+    from grasp_bench.seeding import env_reset_seed
+
+    env = make_env(config)
+    try:
+        for scene in _suite_scenes(config):
+            for seed in config.seeds:
+                env.reset(seed=env_reset_seed(config.suite, scene, seed), options={"scene": scene})
+    finally:
+        env.close()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--workers", type=int, nargs="+", default=None,
+                        help="worker counts (default: 1, 2, 4, ... up to the core count, and the core count)")
     parser.add_argument("--policy", default="antipodal")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="evaluation seeds (default: enough for two episodes per worker of the largest count)")
     parser.add_argument("--rounds", type=int, default=1)
+    parser.add_argument("--scene-cache", choices=("warm", "off"), default="warm")
     parser.add_argument("--out", default=str(REPO / "results" / "bench_scaling.json"))
     args = parser.parse_args()
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # as the CLI: one thread per process
@@ -41,9 +74,16 @@ def main() -> None:
     from grasp_bench.protocol.jobs import run_suite_jobs
     from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, read_rows
     from grasp_bench.protocol.worker import PolicySpec
+    from grasp_bench.scene.cache import CACHE_ENV_VAR
 
-    load_before = os.getloadavg()
+    args.workers = args.workers or default_workers(os.cpu_count() or 1)
+    args.seeds = args.seeds or list(range(max(2, -(-2 * max(args.workers) // SCENES_PER_SEED))))
     config = RunConfig(policy=args.policy, seeds=tuple(args.seeds), bench=resolve())
+    cache = tempfile.TemporaryDirectory()
+    os.environ[CACHE_ENV_VAR] = cache.name if args.scene_cache == "warm" else "off"  # the workers inherit it
+    if args.scene_cache == "warm":
+        warm_scene_cache(config)
+    load_before = os.getloadavg()
     best: dict[int, dict] = {}
     reference = None
     for _ in range(args.rounds):
@@ -76,8 +116,9 @@ def main() -> None:
         speedup = p["attempts_per_s"] / base["attempts_per_s"]
         points.append({**p, "speedup": round(speedup, 2),
                        "efficiency": round(speedup / (workers / base["workers"]), 2)})
+    cache.cleanup()
     result = {"benchmark": "bench_scaling", "command": "python benchmarks/bench_scaling.py " + " ".join(sys.argv[1:]),
-              "policy": args.policy, "seeds": args.seeds, "cpu_count": os.cpu_count(),
+              "policy": args.policy, "seeds": args.seeds, "cpu_count": os.cpu_count(), "scene_cache": args.scene_cache,
               # other jobs on the machine take cores from the workers: a load above the core count
               # before the sweep means the speed-up measures the machine, not the code
               "load_average_1min": {"before": round(load_before[0], 2), "after": round(os.getloadavg()[0], 2)},
