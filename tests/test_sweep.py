@@ -51,6 +51,17 @@ def test_checkpoints_and_argument_variants_multiply_and_labels_stay_unique(tmp_p
     assert config.cells[0].checkpoint == str(tmp_path / "a.safetensors")
 
 
+def test_a_yaml_config_with_nested_settings_reads_as_its_toml_twin(tmp_path):
+    pytest.importorskip("yaml")
+    (tmp_path / "grid.yaml").write_text("seeds: 0-2\nnoise: [ideal]\nsettings:\n  executor:\n    mode: floating\n"
+                                        "policies:\n  - name: random\n")
+    (tmp_path / "grid.toml").write_text('seeds = "0-2"\nnoise = ["ideal"]\n[settings.executor]\nmode = "floating"\n'
+                                        '[[policies]]\nname = "random"\n')
+    from_yaml, from_toml = load_sweep_config(tmp_path / "grid.yaml"), load_sweep_config(tmp_path / "grid.toml")
+    assert from_yaml.cells == from_toml.cells and from_yaml.cells[0].seeds == (0, 1, 2)
+    assert from_yaml.cells[0].run_config().bench.executor.mode == "floating"
+
+
 @pytest.mark.parametrize("data, key", [
     ({"policies": [{"name": "random"}], "nosie": ["fast"]}, "nosie: unknown key"),
     ({"seeds": [0]}, "policies: missing"),
