@@ -100,6 +100,10 @@ def test_the_key_changes_when_the_settle_code_changes(tmp_path, delicate, monkey
     world = copy / "sim" / "pybullet_world.py"
     world.write_text(world.read_text() + "\n# a change to the world\n")
     assert scene_cache_key(SPEC, PhysicsConfig(), delicate)[0] not in (base, changed)
+    other_backend = copy / "sim" / "sapien_world.py"  # another backend's World: not this key's code
+    before = scene_cache_key(SPEC, PhysicsConfig(), delicate)[0]
+    other_backend.write_text("# another backend\n")
+    assert scene_cache_key(SPEC, PhysicsConfig(), delicate)[0] == before
 
 
 def test_the_environment_variable_names_the_folder_or_switches_the_cache_off(tmp_path):

@@ -9,8 +9,8 @@ and rerun of the same (scene, seed). The cache stores what ``settle_scene`` retu
   name included (a SAPIEN-settled scene is another scene);
 - the object set's content hash (meshes, collision parts, manifest);
 - a code salt: the source of the modules that place, load and simulate the objects (``scene/``'s
-  clutter, spec and object-set loader, ``workspace.py``, and ``sim/``'s backend, config and every
-  ``*world*.py``, where each backend's World lives), the versions of numpy, scipy and the backend's
+  clutter, spec and object-set loader, ``workspace.py``, and ``sim/``'s backend, config and the
+  backend's own World module), the versions of numpy, scipy and the backend's
   package, and the machine architecture. Any edit there makes a new key, so a stale entry is never
   read; old entries are simply left unused. The robot and hand modules are left out: they never run
   during a settle, and are edited far more often.
@@ -59,7 +59,8 @@ _SETTLE_SOURCES = ("scene/clutter.py", "scene/spec.py", "scene/object_set.py", "
                    "sim/config.py")
 """Modules (relative to the package) whose code decides the settled poses, besides ``sim/*world*.py``."""
 _WORLD_MODULES = "sim/*world*.py"
-"""Each backend's World (``sim/pybullet_world.py``, and the SAPIEN backend's alike)."""
+"""Each backend's World (``sim/pybullet_world.py``, ``sim/sapien_world.py``); a backend's key hashes its
+own ``sim/BACKEND_world.py``, or all of them where it has none by that name."""
 _BACKEND_DISTRIBUTIONS = {"pybullet": "pybullet", "sapien": "sapien"}
 """Physics backend name -> the PyPI distribution whose version is part of the key."""
 
@@ -75,7 +76,9 @@ def _code_salt(backend: str) -> dict:
     """What in the code and the environment decides a settled scene besides its inputs: the source
     hash of the settle path, library versions and the machine architecture."""
     digest = hashlib.sha256()
-    sources = [_PACKAGE_ROOT / rel for rel in _SETTLE_SOURCES] + sorted(_PACKAGE_ROOT.glob(_WORLD_MODULES))
+    own = _PACKAGE_ROOT / "sim" / f"{backend}_world.py"
+    worlds = [own] if own.is_file() else sorted(_PACKAGE_ROOT.glob(_WORLD_MODULES))
+    sources = [_PACKAGE_ROOT / rel for rel in _SETTLE_SOURCES] + worlds
     for path in sources:
         digest.update(path.relative_to(_PACKAGE_ROOT).as_posix().encode() + b"\0")
         digest.update(path.read_bytes() if path.is_file() else b"<missing>")
