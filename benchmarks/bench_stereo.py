@@ -27,8 +27,14 @@ from grasp_bench.observation import CameraIntrinsics  # noqa: E402
 from grasp_bench.sensors.camera import D435Camera  # noqa: E402
 from grasp_bench.sensors.intrinsics import SensorModel, sensor_model_preset  # noqa: E402
 from grasp_bench.sensors.noise import apply_noise, disparity_to_depth  # noqa: E402
+from grasp_bench.sensors.stereo import StereoParams, StereoRig  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+
+# The tier as first committed (results/sensor_fidelity.md before the issue-17 tuning): the 0-128 px
+# search, OpenCV's P1 = 8 bs^2, radius-2 dots, no texture test. Timed beside the current defaults in the
+# same run, so that the ratio holds on a loaded machine.
+FIRST_SETTINGS = StereoParams(num_disparities=128, p1_per_px=8, dot_radius_px=2.0, texture_count=0)
 
 # The D435's 1280x720 IR mode: fx ~ 640.3, principal point near the centre (realsense-ros#2788).
 IR_1280x720 = SensorModel(
@@ -67,6 +73,13 @@ def main() -> None:
         camera.capture(scene, np.random.default_rng(0))  # builds the pattern and the matcher once
         row = {"resolution": label, "stereo_frame": timed(lambda: camera.capture(scene, np.random.default_rng(1)),
                                                           args.repeats)}
+        first = D435Camera(sensor_model=sensor, noise_tier="stereo")
+        first._stereo_rig["rig"] = StereoRig(sensor, first.noise_params, first._renderer, FIRST_SETTINGS)
+        first.capture(scene, np.random.default_rng(0))
+        row["stereo_frame_first_settings"] = timed(lambda: first.capture(scene, np.random.default_rng(1)),
+                                                   args.repeats)
+        row["first_settings_over_current"] = round(
+            row["stereo_frame_first_settings"]["median_ms"] / row["stereo_frame"]["median_ms"], 2)
         row["stages"] = stage_times(camera, scene, args.repeats)
         # On a shared machine absolute times drift with the load; the frame in units of one left render
         # (the same render bench_camera.py times) carries over between runs and machines better.
@@ -90,6 +103,7 @@ def main() -> None:
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     for row in rows:
         print(f"{row['resolution']}: stereo {row['stereo_frame']['median_ms']:.0f} ms "
+              f"(first settings {row['stereo_frame_first_settings']['median_ms']:.0f} ms) "
               f"(min {row['stereo_frame']['min_ms']:.0f}); fast {row['noise_fast']['median_ms']:.0f} ms, "
               f"fast_correlated {row['noise_fast_correlated']['median_ms']:.0f} ms")
     print(f"wrote {args.out}")

@@ -139,6 +139,22 @@ def markdown(rows: list[dict], seeds: int) -> str:
         ok_edge = 0.5 <= ratio / real_ratio <= 2.0
         lines.append(f"- `{r['tier']}`: s_eff {s_mid:.3f} = {s_mid / 0.095:.2f}x ({'within' if ok_rms else 'outside'} 20%); "
                      f"edge-hole ratio {ratio:.1f} = {ratio / real_ratio:.2f}x ({'within' if ok_edge else 'outside'} 2x)")
+    stereo = next((r for r in rows if r["tier"] == "stereo"), None)
+    if stereo is not None:
+        lines += ["", "Where `stereo` still misses: its hole *levels* are "
+                  f"{stereo['invalid_near_edges'] / REAL['edge']:.1f}x (near edges) and "
+                  f"{stereo['invalid_elsewhere'] / REAL['elsewhere']:.1f}x (elsewhere) the real frames' (only their "
+                  "ratio is a target); the dark and shiny objects of this table keep almost all their pixels (the "
+                  "texture test drops about half of a dark 6 x 4 cm box, tests/test_sensor_noise_tiers.py, but a "
+                  "thin dark marker's 15 px window also holds the table's dots); and the real frames' 81% equal "
+                  "neighbours come partly from their x1.45 upsampling, which an IR-frame tier does not do.",
+                  "", "Stereo settings set by these measurements (`grasp_bench/sensors/stereo.py`, `StereoParams`): "
+                  "P1 = 1 bs^2 (OpenCV's rule of thumb, 8 bs^2, left s_eff at 1.48x: the strong penalty on 1-px "
+                  "steps turns a slanted table into whole-pixel terraces); dots of radius 3 pattern px (~28 px, "
+                  "SAPIEN's median blob: 1.07x against 1.22x at radius 2, both with P1 = 2 bs^2); a texture test by count (at least 8 pixels with a "
+                  ">= 6 grey-level step in 15 x 15, as the D4's texture-count threshold) instead of a mean step "
+                  "(which cut 2.3% of the table away from edges and gave the 0.45x edge-hole ratio); an 80 px "
+                  "search instead of 128 (speed, results/bench_stereo.json)."]
     return "\n".join(lines) + "\n"
 
 

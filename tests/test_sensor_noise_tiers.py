@@ -180,6 +180,20 @@ def test_stereo_left_band_is_fB_over_Z_wide(stereo_camera):
     assert abs(band - FB / 0.5) <= 3
 
 
+def test_stereo_search_reaches_the_nearest_depth_it_is_set_for():
+    from grasp_bench.sensors.noise import D435NoiseParams
+    from grasp_bench.sensors.stereo import StereoParams, StereoRig
+
+    rig = StereoRig(SENSOR, D435NoiseParams())
+    assert rig.num_disparities % 16 == 0 and FB / rig.num_disparities <= rig.params.search_min_depth_m
+    assert FB / (rig.num_disparities - 16) > rig.params.search_min_depth_m  # the least such multiple of 16
+    assert StereoRig(SENSOR, D435NoiseParams(), params=StereoParams(num_disparities=128)).num_disparities == 128
+    with pytest.raises(ConfigError, match="multiple of 16"):
+        StereoParams(num_disparities=100)
+    with pytest.raises(ConfigError, match="search_min_depth_m"):
+        StereoParams(search_min_depth_m=0.0)
+
+
 def test_stereo_rejects_colour_registered_presets():
     pytest.importorskip("cv2")
     camera = D435Camera.from_preset("graspnet_1280x720", noise_tier="stereo")

@@ -119,16 +119,19 @@ def material_index_map(
 ) -> np.ndarray:
     """H x W uint8 index into :data:`IR_MATERIAL_NAMES` for a segmentation image (-1 = nothing hit:
     gets ``background``, which no tier reads, since such pixels have no depth)."""
-    lut_ids = np.array(sorted(materials_by_segment), dtype=np.int64)
-    out = np.full(segmentation.shape, IR_MATERIAL_NAMES.index(check_material(background).name), np.uint8)
-    if lut_ids.size == 0:
-        return out
-    values = np.array([IR_MATERIAL_NAMES.index(check_material(materials_by_segment[i]).name) for i in lut_ids],
-                      dtype=np.uint8)
-    pos = np.clip(np.searchsorted(lut_ids, segmentation), 0, lut_ids.size - 1)
-    hit = lut_ids[pos] == segmentation
-    out[hit] = values[pos[hit]]
-    return out
+    background_index = IR_MATERIAL_NAMES.index(check_material(background).name)
+    if not materials_by_segment:
+        return np.full(segmentation.shape, background_index, np.uint8)
+    ids = np.array(sorted(materials_by_segment), dtype=np.int64)
+    if ids[0] < 0:
+        raise ConfigError(f"segment ids must be >= 0 (-1 marks the background), got {int(ids[0])}")
+    # A table indexed by segment id + 1 (slot 0 is the background's -1, the last slot every id above the
+    # largest listed): one gather instead of a search per pixel.
+    lut = np.full(int(ids[-1]) + 3, background_index, np.uint8)
+    lut[ids + 1] = [IR_MATERIAL_NAMES.index(check_material(materials_by_segment[int(i)]).name) for i in ids]
+    index = np.clip(segmentation, -1, ids[-1] + 1)
+    index += 1
+    return lut[index]
 
 
 def instance_materials(instances, segmentation: np.ndarray) -> np.ndarray:

@@ -124,8 +124,12 @@ class RaycastRenderer:
         intrinsics: CameraIntrinsics,
         T_world_camera: np.ndarray,
         max_range_m: float = 10.0,
+        shade: bool = True,
     ) -> RenderedFrame:
-        """Cast one ray per pixel; see the module docstring for the pixel and depth conventions."""
+        """Cast one ray per pixel; see the module docstring for the pixel and depth conventions.
+
+        ``shade=False`` skips the RGB image (returned as an empty H x W x 0 array): for views that only
+        need depth and segmentation, such as the stereo tier's right imager and projector."""
         import open3d as o3d
 
         if not max_range_m > 0:
@@ -186,6 +190,8 @@ class RaycastRenderer:
         depth = t_hit.astype(np.float32, copy=True)
         depth[background] = 0.0
         segmentation = lut_seg[index]
+        if not shade:
+            return RenderedFrame(depth=depth, rgb=np.zeros((h, w, 0), np.uint8), segmentation=segmentation)
 
         # Shade through a (body, 8-bit brightness level) table: one gather builds the uint8 image.
         d = bundle.rays_np

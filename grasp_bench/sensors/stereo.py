@@ -9,20 +9,22 @@ it):
    rectification. The right view and a half-resolution projector view (for pattern shadows) are ray cast
    with the same renderer as the left one.
 2. IR images. Each pixel's 3-D point is projected into the projector's pattern (a fixed, procedurally
-   generated dot pattern standing in for the D435's: ~6k dots of ~27 px area in a 1070 x 1070 texture
-   over 102 deg, the figures of SAPIEN's ``d435_pattern_1070.png`` in depth_sim.md §2.2). Brightness =
+   generated dot pattern standing in for the D435's: 13k dots of ~28 px area, the median blob area of
+   SAPIEN's ``d435_pattern_1070.png``, in a 1070 x 1070 texture over 102 deg; depth_sim.md §2.2). Brightness =
    reflectance x (pattern x lit x cos(incidence) x (z0 / r)^2 x gain + ambient), with a specular lobe for
    shiny materials and a subsurface glow for translucent ones (``materials.IRMaterial``); then SAPIEN's IR
    noise (multiplicative speckle, Gamma(1333.33, 1/1333.33), drawn here as its normal approximation with
    the same std 1/sqrt(1333.33); additive thermal noise N(0, 0.25) grey levels) and 8-bit rounding.
-3. Matching: OpenCV ``StereoSGBM`` in 3-way mode with the D435-like parameters of depth_sim.md §4.2 (128
-   disparities ~ the D4's fixed 126-px search, 7 x 7 block, P1 = 8 bs^2, P2 = 32 bs^2, uniqueness 15,
-   left-right check 1 px, speckle filter 100 px / 2), both images zero-padded on the left by the search
-   range so that only the physical band x - d < 0 is lost (SAPIEN's ``pad_lr``).
-4. Texture test (too little IR contrast over the block: no depth, as the D4's texture thresholds do),
-   then of the disparity (SAPIEN's default), d > 126 px dropped (Min-Z), z = f B / d,
-   1 mm output unit (``noise.disparity_to_depth``). SGBM's disparity resolution is 1/16 px; the D4 reports
-   1/32 px steps, so slanted planes show slightly coarser terraces than a real unit.
+3. Matching: OpenCV ``StereoSGBM`` in 3-way mode with the parameters of depth_sim.md §4.2 (7 x 7 block,
+   P2 = 32 bs^2, uniqueness 15, left-right check 1 px, speckle filter 100 px / 2) except two set by
+   measurement against the real frames' statistics (issue 17, results/sensor_fidelity.md): a weak
+   P1 = 1 bs^2 and a search of 80 px (down to 0.27 m at 848 x 480) instead of the D4's 126 px. Both
+   images are zero-padded on the left by the search range so that only the physical band x - d < 0 is
+   lost (SAPIEN's ``pad_lr``).
+4. Texture test (too few pixels of enough IR contrast around a pixel: no depth, as the D4's texture
+   thresholds do), median filter of the disparity (SAPIEN's default 3), d > 126 px dropped (Min-Z),
+   z = f B / d, 1 mm output unit (``noise.disparity_to_depth``). SGBM's disparity resolution is 1/16 px;
+   the D4 reports 1/32 px steps, so slanted planes show slightly coarser terraces than a real unit.
 
 Everything random is drawn from the caller's Generator (the pattern is fixed: a unit's projector does not
 change between frames), and OpenCV's SGBM is deterministic, so one seed gives one frame.
@@ -40,7 +42,7 @@ import numpy as np
 from grasp_bench.errors import ConfigError
 from grasp_bench.observation import CameraIntrinsics
 from grasp_bench.sensors.intrinsics import SensorModel
-from grasp_bench.sensors.materials import instance_materials, material_table
+from grasp_bench.sensors.materials import IR_MATERIAL_NAMES, instance_materials, material_table
 from grasp_bench.sensors.noise import D435NoiseParams, disparity_to_depth
 from grasp_bench.sensors.raycast import MeshInstance, RaycastRenderer, RenderedFrame
 
@@ -62,8 +64,10 @@ class StereoParams:
     pattern_dots: int = 13000
     """Number of dots, chosen so that ~4.7k land in the 848 x 480 view of a table at 0.5 m, as SAPIEN's
     D435 pattern does (depth_sim.md §2.2; its ~6.1k decoded blobs include merged neighbours)."""
-    dot_radius_px: float = 2.0
-    """Dot radius in pattern pixels, so that ~12% of the texture is lit (SAPIEN's: 11.5% above 128)."""
+    dot_radius_px: float = 3.0
+    """Dot radius in pattern pixels: ~28 px of area, the median blob of SAPIEN's pattern (depth_sim.md §2.2).
+    With 2.0 (12% of the texture lit, as SAPIEN's is above grey 128) the plane RMS came out 1.4x the real
+    frames' (issue 17): the sharper, smaller dots lock the subpixel estimate to whole pixels."""
     pattern_blur_px: float = 1.0
     """Std of the low-pass applied to the pattern texture before sampling, pattern px (anti-aliasing)."""
     shadow_scale: float = 0.5
@@ -85,11 +89,20 @@ class StereoParams:
     """OpenCV SGBM variant: "3way" (fast, parallel) or "hh" (full 8-path SGM, ~3x the matching time). On a
     slanted plane at 0.5 m the disparity error std was 0.158 px with "3way" and 0.111 px with "hh", whose
     whole-pixel locking is weaker (measured for issue 17; results/sensor_fidelity.md uses "3way")."""
-    num_disparities: int = 128
-    """SGBM search range, px (multiple of 16; the D4 searches 126 px)."""
+    num_disparities: int | None = None
+    """SGBM search range 0..num_disparities, px (multiple of 16); None: the least multiple of 16 that reaches
+    ``search_min_depth_m`` (80 px at 848 x 480, 128 at 1280 x 720). The D4 searches a fixed 126 px."""
+    search_min_depth_m: float = 0.27
+    """Nearest depth the default search reaches, m: nearer than anything the benchmark's tripods see, at
+    ~60% of the matching time of a 128-px search at 848 x 480. Nearer surfaces match wrongly or not at
+    all: lower it (or set ``num_disparities=128``) for close-range work. (A search that starts above 0
+    would save more but fills the left invalid band with false matches: the pixels whose true match lies
+    off the right image then find one among fewer candidates.)"""
     block_size: int = 7
-    p1_per_px: int = 8
-    """SGM penalty for a 1-px disparity change, per block pixel (P1 = p1_per_px bs^2)."""
+    p1_per_px: int = 1
+    """SGM penalty for a 1-px disparity change, per block pixel (P1 = p1_per_px bs^2). OpenCV's rule of
+    thumb (8) flattens a slanted table into whole-pixel terraces (plane RMS 1.48x the real frames'); 1
+    gives 0.98x (issue 17, results/sensor_fidelity.md)."""
     p2_per_px: int = 32
     """SGM penalty for larger changes, per block pixel (P2 = p2_per_px bs^2)."""
     uniqueness_ratio: int = 15
@@ -98,16 +111,22 @@ class StereoParams:
     speckle_range: int = 2
     pre_filter_cap: int = 63
     texture_window_px: int = 15
-    texture_threshold: float = 1.0
-    """Least mean |horizontal grey-level step| over ``texture_window_px`` for a match to count; 0 disables. The D4
-    depth engine drops matches on too little texture (advanced-mode ``textureDifferenceThreshold`` /
-    ``textureCountThreshold``, librealsense ``STDepthControlGroup``); SGBM alone would fill dark, distant
-    or scattering surfaces from their neighbours. The value here is chosen, not a D4 default."""
+    texture_diff_threshold: float = 6.0
+    """Least grey-level step to a pixel's left neighbour for it to count as texture; 0 disables the test."""
+    texture_count: int = 8
+    """Least number of texture pixels in the ``texture_window_px`` square for a match to count. The D4
+    depth engine's texture test works this way (advanced-mode ``textureDifferenceThreshold`` and
+    ``textureCountThreshold``, librealsense ``STDepthControlGroup``): a surface whose dots are too faint (a
+    dark one) returns nothing, where SGBM alone would fill it from its neighbours. A count, not a mean
+    step, so that it tests the dots' contrast rather than their spacing. 6 / 8 are chosen, not D4 defaults:
+    a dark (reflectance 0.05) box loses about half its pixels, matte surfaces under 1%."""
     median_px: int = 3
     """Median filter of the disparity, px (SAPIEN's default 3; 1 disables)."""
 
     def __post_init__(self) -> None:
-        if self.num_disparities <= 0 or self.num_disparities % 16:
+        if not (isinstance(self.search_min_depth_m, (int, float)) and self.search_min_depth_m > 0):
+            raise ConfigError(f"StereoParams.search_min_depth_m must be positive, got {self.search_min_depth_m!r}")
+        if self.num_disparities is not None and (self.num_disparities <= 0 or self.num_disparities % 16):
             raise ConfigError(f"StereoParams.num_disparities must be a positive multiple of 16, got "
                               f"{self.num_disparities!r}")
         if self.block_size < 1 or self.block_size % 2 == 0:
@@ -183,6 +202,15 @@ class StereoRig:
         self._cache = _Cache()
 
     # -- pieces ------------------------------------------------------------------------------------------
+    @property
+    def num_disparities(self) -> int:
+        """The SGBM search range, px: ``params.num_disparities``, or the least multiple of 16 reaching
+        ``params.search_min_depth_m`` (d = f B / z)."""
+        if self.params.num_disparities is not None:
+            return self.params.num_disparities
+        d_max = self.sensor.stereo_focal_px * self.sensor.baseline_m / self.params.search_min_depth_m
+        return int(16 * math.ceil(d_max / 16))
+
     def _pattern(self) -> np.ndarray:
         if self._cache.pattern is None:
             import cv2
@@ -209,7 +237,7 @@ class StereoRig:
             area = p.block_size * p.block_size
             # P1 = 8 bs^2, P2 = 32 bs^2 for one channel (OpenCV's documented rule; depth_sim.md §4.2).
             self._cache.matcher = cv2.StereoSGBM_create(
-                minDisparity=0, numDisparities=p.num_disparities, blockSize=p.block_size, P1=p.p1_per_px * area,
+                minDisparity=0, numDisparities=self.num_disparities, blockSize=p.block_size, P1=p.p1_per_px * area,
                 P2=p.p2_per_px * area, disp12MaxDiff=p.disp12_max_diff, preFilterCap=p.pre_filter_cap,
                 uniquenessRatio=p.uniqueness_ratio, speckleWindowSize=p.speckle_window,
                 speckleRange=p.speckle_range,
@@ -243,59 +271,106 @@ class StereoRig:
 
         p = self.params
         intr = self.sensor.intrinsics
+        f32 = np.float32
         xr, yr = self._rays(intr)
+        xz = xr[None, :]  # X / Z, broadcast over rows
+        yz = yr[:, None]  # Y / Z, broadcast over columns
         hit = depth > 0
-        Z = np.where(hit, depth, np.float32(1.0))
-        xz = np.broadcast_to(xr[None, :], Z.shape)  # X / Z
-        yz = np.broadcast_to(yr[:, None], Z.shape)  # Y / Z
-        tx = np.float32(projector_x_m)
-        inv_z = np.float32(1.0) / Z
-        xp = xz - tx * inv_z  # the point's X / Z in the projector frame (same orientation, shifted by tx)
-        # Pattern (bilinear) and projector shadow (nearest; 0 = the projector sees nothing there) lookups.
-        c = np.float32(0.5 * (p.pattern_size_px - 1))
-        dots = cv2.remap(self._pattern(), xp * np.float32(f_pattern) + c, yz * np.float32(f_pattern) + c,
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        zs = cv2.remap(shadow, xp * np.float32(shadow_intr.fx) + np.float32(shadow_intr.cx),
-                       yz * np.float32(shadow_intr.fy) + np.float32(shadow_intr.cy), cv2.INTER_NEAREST,
+        Z = np.where(hit, depth, f32(1.0))
+        tx = f32(projector_x_m)
+        xp = f32(1.0) / Z
+        xp *= -tx
+        xp += xz  # the point's X / Z in the projector frame (same orientation, shifted by tx)
+        # Pattern (bilinear) and projector shadow (nearest; 0 = the projector sees nothing there) lookups; the
+        # rows' maps depend only on the intrinsics and are cached.
+        pattern_rows, shadow_rows = self._row_maps(intr, shadow_intr, f_pattern)
+        c = f32(0.5 * (p.pattern_size_px - 1))
+        dots = cv2.remap(self._pattern(), xp * f32(f_pattern) + c, pattern_rows, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        zs = cv2.remap(shadow, xp * f32(shadow_intr.fx) + f32(shadow_intr.cx), shadow_rows, cv2.INTER_NEAREST,
                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        lit = (zs <= 0) | (zs > Z - (np.float32(0.003) + np.float32(0.01) * Z))
+        lit = (zs <= 0) | (zs > Z - (f32(0.003) + f32(0.01) * Z))
         # Surface normal from the depth gradient: with P = Z (x, y, 1), n ~ (-gx, -gy, x gx + y gy + Z) where
         # gx = fx dZ/du, gy = fy dZ/dv; then n . (projector - P) = -(gx tx + Z^2) and n . (-P) = -Z^2.
         gx = np.zeros_like(Z)
         gy = np.zeros_like(Z)
-        gx[:, 1:-1] = (Z[:, 2:] - Z[:, :-2]) * np.float32(0.5 * intr.fx)
-        gy[1:-1] = (Z[2:] - Z[:-2]) * np.float32(0.5 * intr.fy)
-        nz = xz * gx + yz * gy + Z
-        n_norm = np.sqrt(gx * gx + gy * gy + nz * nz)
+        np.subtract(Z[:, 2:], Z[:, :-2], out=gx[:, 1:-1])
+        gx *= f32(0.5 * intr.fx)
+        np.subtract(Z[2:], Z[:-2], out=gy[1:-1])
+        gy *= f32(0.5 * intr.fy)
+        nz = xz * gx
+        nz += yz * gy
+        nz += Z
+        n_norm2 = gx * gx
+        n_norm2 += gy * gy
+        n_norm2 += nz * nz
         X = xz * Z
-        Y = yz * Z
-        r_proj = np.sqrt((X - tx) ** 2 + Y * Y + Z * Z)
         z2 = Z * Z
-        cos_in = np.abs(gx * tx + z2) / (n_norm * r_proj)
-        falloff = (np.float32(p.reference_depth_m) / r_proj) ** 2
+        r_proj2 = X - tx
+        r_proj2 *= r_proj2
+        r_proj2 += np.square(yz * Z)
+        r_proj2 += z2
+        # cos(incidence) x (z0 / r)^2 = |n . (projector - P)| / (|n| r) x z0^2 / r^2, with one square root.
+        shade = gx * tx
+        shade += z2
+        np.abs(shade, out=shade)
+        denominator = n_norm2 * r_proj2
+        np.sqrt(denominator, out=denominator)
+        denominator *= r_proj2
+        shade /= denominator
+        shade *= f32(p.reference_depth_m**2 * p.gain)
+        shade *= lit
 
-        refl = material_table("reflectance")[material]
-        sub = material_table("subsurface")[material]
-        # Subsurface scattering spreads a dot's light: the pattern's mean fill replaces that share of it.
-        dots = dots * (1 - sub) + np.float32(self._pattern_fill()) * sub
-        lit_f = lit.astype(np.float32)
-        ir = refl * (dots * lit_f * cos_in * falloff * np.float32(p.gain) + np.float32(p.ambient))
-        spec = material_table("specular")[material]
-        shiny = hit & (spec > 0)
-        if shiny.any():
+        present = np.flatnonzero(np.bincount(material.ravel(), minlength=len(IR_MATERIAL_NAMES)))
+        if material_table("subsurface")[present].any():
+            # Subsurface scattering spreads a dot's light: the pattern's mean fill replaces that share of it.
+            sub = material_table("subsurface")[material]
+            dots *= 1 - sub
+            dots += f32(self._pattern_fill()) * sub
+        ir = dots
+        ir *= shade
+        ir += f32(p.ambient)
+        ir *= material_table("reflectance")[material]
+        if material_table("specular")[present].any():
+            spec = material_table("specular")[material]
+            shiny = hit & (spec > 0)
             # Phong lobe about the half vector of the directions to the projector and to this imager.
-            r_cam = np.sqrt(X[shiny] ** 2 + Y[shiny] ** 2 + z2[shiny])
-            rp = r_proj[shiny]
+            Y = (yz * Z)[shiny]
+            r_cam = np.sqrt(X[shiny] ** 2 + Y * Y + z2[shiny])
+            rp = np.sqrt(r_proj2[shiny])
             n_dot_h = (gx[shiny] * tx + z2[shiny]) / rp + z2[shiny] / r_cam
             h_norm = np.sqrt(np.maximum(2.0 + 2.0 * (r_cam * r_cam - tx * X[shiny]) / (rp * r_cam), 1e-12))
-            cos_h = np.clip(np.abs(n_dot_h) / (n_norm[shiny] * h_norm), 0.0, 1.0)
-            ir[shiny] += (spec[shiny] * np.float32(p.specular_gain) * lit_f[shiny] * falloff[shiny]
-                          * cos_h ** np.float32(p.specular_exponent))
+            cos_h = np.clip(np.abs(n_dot_h) / (np.sqrt(n_norm2[shiny]) * h_norm), 0.0, 1.0)
+            falloff = f32(p.reference_depth_m**2) / r_proj2[shiny]
+            ir[shiny] += (spec[shiny] * f32(p.specular_gain) * lit[shiny] * falloff
+                          * cos_h ** f32(p.specular_exponent))
         ir[~hit] = 0.0  # nothing within range returns no light
         # Speckle (multiplicative) and thermal (additive) noise, both Gaussian: one draw of their sum.
-        sigma = np.sqrt((ir * np.float32(p.speckle_std)) ** 2 + np.float32(p.thermal_std**2))
-        ir += sigma * rng.standard_normal(ir.shape, dtype=np.float32)
-        return np.clip(np.rint(ir), 0, 255).astype(np.uint8)
+        sigma = ir * f32(p.speckle_std)
+        sigma *= sigma
+        sigma += f32(p.thermal_std**2)
+        np.sqrt(sigma, out=sigma)
+        sigma *= rng.standard_normal(ir.shape, dtype=np.float32)
+        ir += sigma
+        np.rint(ir, out=ir)
+        np.clip(ir, 0, 255, out=ir)
+        return ir.astype(np.uint8)
+
+    def _row_maps(self, intr: CameraIntrinsics, shadow_intr: CameraIntrinsics,
+                  f_pattern: float) -> tuple[np.ndarray, np.ndarray]:
+        """The remap row coordinates (H x W float32) of the pattern and of the shadow render: a point's
+        Y / Z is its pixel row's, the same in the projector frame (the rig is offset along x only)."""
+        key = ("rows", intr, shadow_intr, f_pattern)
+        maps = self._cache.rays.get(key)
+        if maps is None:
+            _, yr = self._rays(intr)
+            shape = (intr.height, intr.width)
+            c = 0.5 * (self.params.pattern_size_px - 1)
+            maps = self._cache.rays[key] = (
+                np.ascontiguousarray(np.broadcast_to((yr * f_pattern + c).astype(np.float32)[:, None], shape)),
+                np.ascontiguousarray(np.broadcast_to((yr * shadow_intr.fy + shadow_intr.cy).astype(np.float32)[:, None],
+                                                     shape)))
+        return maps
 
     def _pattern_fill(self) -> float:
         fill = self._cache.rays.get("fill")
@@ -311,9 +386,10 @@ class StereoRig:
         max_range = self.noise_params.max_range_m
         baseline = self.sensor.baseline_m
         px = self.params.projector_offset_m
-        right = self.renderer.render(instances, intr, _translate_x(T_world_camera, baseline), max_range)
+        right = self.renderer.render(instances, intr, _translate_x(T_world_camera, baseline), max_range, shade=False)
         shadow_intr, f_pattern = self._projector_intrinsics()
-        shadow = self.renderer.render(instances, shadow_intr, _translate_x(T_world_camera, px), max_range).depth
+        shadow = self.renderer.render(instances, shadow_intr, _translate_x(T_world_camera, px), max_range,
+                                      shade=False).depth
         ir_left = self._ir_image(left.depth, instance_materials(instances, left.segmentation), px, shadow,
                                  shadow_intr, f_pattern, rng)
         ir_right = self._ir_image(right.depth, instance_materials(instances, right.segmentation), px - baseline,
@@ -325,7 +401,7 @@ class StereoRig:
         ``num_disparities`` columns are searched too."""
         import cv2
 
-        nd = self.params.num_disparities
+        nd = self.num_disparities
         h, w = ir_left.shape
         pad = np.zeros((h, nd), np.uint8)
         raw = self._matcher().compute(np.hstack([pad, ir_left]), np.hstack([pad, ir_right]))[:, nd:]
@@ -333,21 +409,22 @@ class StereoRig:
         disparity[raw < 0] = 0.0
         # A match reaching into the padding sees nothing real: the D4's invalid band (x - d < 0).
         disparity[np.arange(w)[None, :] - disparity < 0] = 0.0
-        if self.params.texture_threshold > 0:
-            disparity[self._texture(ir_left) < np.float32(self.params.texture_threshold)] = 0.0
+        if self.params.texture_diff_threshold > 0 and self.params.texture_count > 0:
+            disparity[self._texture(ir_left) < np.float32(self.params.texture_count - 0.5)] = 0.0
         if self.params.median_px > 1:
             disparity = cv2.medianBlur(disparity, self.params.median_px)
         return disparity
 
     def _texture(self, ir: np.ndarray) -> np.ndarray:
-        """Mean absolute horizontal grey-level difference over ``texture_window_px``, per pixel (wider than
-        the matching block: at ~9 px dot spacing many 7 x 7 blocks hold no dot however bright it is)."""
+        """Per pixel, how many pixels of the ``texture_window_px`` square step by at least
+        ``texture_diff_threshold`` grey levels from their left neighbour (wider than the matching block: at
+        ~9 px dot spacing many 7 x 7 blocks hold no dot however bright it is)."""
         import cv2
 
-        diff = np.zeros(ir.shape, np.float32)
-        diff[:, 1:] = np.abs(np.diff(ir.astype(np.float32), axis=1))
+        step = np.zeros(ir.shape, np.float32)
+        step[:, 1:] = np.abs(np.diff(ir.astype(np.int16), axis=1)) >= self.params.texture_diff_threshold
         win = self.params.texture_window_px
-        return cv2.blur(diff, (win, win))
+        return cv2.boxFilter(step, -1, (win, win), normalize=False)
 
     def capture(self, instances: Sequence[MeshInstance], left: RenderedFrame, T_world_camera: np.ndarray,
                 rng: np.random.Generator) -> np.ndarray:
