@@ -141,3 +141,16 @@ def test_recording_needs_its_kinds_and_one_process():
     with pytest.raises(ConfigError, match="--record takes rerun, video"):
         make_recorder(["gif"], "unused")
     assert make_recorder([], "unused") is None
+
+
+def test_compare_draws_the_figure_plot_draws(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    from grasp_bench.cli import main
+    from grasp_bench.protocol.compare import BootstrapConfig
+    from grasp_bench.protocol.plots import write_figure
+
+    runs = [COMMITTED, COMMITTED.parent / "random"]
+    write_figure(runs, tmp_path / "plot.png", BootstrapConfig(resamples=200))
+    assert main(["compare", *map(str, runs), "--resamples", "200", "--figure", str(tmp_path / "compare.png")]) == 0
+    drawn = (tmp_path / "compare.png").read_bytes()
+    assert drawn[:8] == b"\x89PNG\r\n\x1a\n" and drawn == (tmp_path / "plot.png").read_bytes()

@@ -70,6 +70,8 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap (default 0)")
     p.add_argument("--report-md", metavar="PATH", help="also write the Markdown report here")
     p.add_argument("--report-json", metavar="PATH", help="also write the JSON report here")
+    p.add_argument("--figure", metavar="FIG.png", help="also draw `grasp-bench plot`'s figure of the compared runs "
+                                                       "here (the plot extra; the same bootstrap settings)")
     p.set_defaults(func=cmd_compare)
     return p
 
@@ -137,6 +139,13 @@ def cmd_compare(args) -> int:
         if args.report_json:
             Path(args.report_json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.report_json).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        if args.figure:
+            from grasp_bench.protocol.plots import write_figure
+
+            write_figure(paths, Path(args.figure), bootstrap)
+    except ImportError:
+        print("grasp-bench compare: error: --figure needs matplotlib; pip install 'grasp-bench[plot]'", file=sys.stderr)
+        return EXIT_CANNOT_COMPARE
     except OSError as exc:
         print(f"grasp-bench compare: error: cannot write the report: {exc}", file=sys.stderr)
         return EXIT_CANNOT_COMPARE

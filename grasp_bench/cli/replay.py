@@ -22,6 +22,27 @@ def add_record_argument(parser: argparse.ArgumentParser) -> None:
                              "`rerun FILE`; video: OUT/videos/*.mp4 from a viewer camera that shows the robot)")
 
 
+def _facts(row: dict) -> str:
+    """One line of what decided a failed attempt: its phase, the grasp, the contacts and the rise."""
+    parts = [f"failed in {row.get('failed_phase')}: {row.get('detail')}"]
+    grasp = row.get("grasp")
+    if grasp is not None:
+        x, y, z = (grasp["T_world_grasp"][i][3] for i in range(3))
+        parts.append(f"grasp rank {grasp['rank']} score {grasp['score']:.3f} width {grasp['width_m'] * 1000:.1f} mm "
+                     f"depth {grasp['depth_m'] * 1000:.1f} mm at ({x:.3f}, {y:.3f}, {z:.3f}) m")
+    physics = row.get("physics") or {}
+    close = physics.get("contacts_at_close")
+    if close is not None:
+        parts.append(f"after the close: width {physics['finger_width_after_close_m'] * 1000:.1f} mm, "
+                     + ", ".join(f"{side} pad {c['points']} contacts {c['force_n']:.1f} N on objects {c['objects']}"
+                                 for side, c in close.items()))
+    lift = physics.get("rise_after_lift_m")
+    if lift is not None and row.get("object_index") is not None:
+        parts.append(f"object {row['object_index']} ({row.get('object_name')}) rose "
+                     f"{lift[str(row['object_index'])] * 1000:.1f} mm in the lift")
+    return "; ".join(parts)
+
+
 def cmd_replay(args) -> int:
     """Run ``grasp-bench replay``; prints each attempt, recorded against replayed."""
     from grasp_bench.protocol.replay import replay_episode
@@ -36,6 +57,8 @@ def cmd_replay(args) -> int:
         replayed = a.replayed["outcome"] if a.replayed else "-"
         verdict = "reproduced" if not a.differences else "DIFFERS: " + "; ".join(a.differences[:4])
         print(f"  attempt {a.attempt}: recorded {a.recorded['outcome']}, replayed {replayed} ({verdict})")
+        if a.replayed is not None and a.replayed["outcome"] != "success":
+            print(f"    {_facts(a.replayed)}")
     for member in (recorder.members if recorder is not None else []):
         for path in member.paths:
             print(f"recording: {path}")
