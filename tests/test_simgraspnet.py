@@ -454,3 +454,46 @@ def test_label_view_sampling_and_balanced_score_train(tiny_dataset, tmp_path):
     summary = train(tiny_dataset, ckpt, cfg)
     rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
     assert summary["total_steps"] == 2 and all(np.isfinite(r["score"]) for r in rows)
+
+
+def test_lattice_targets_decode_to_grasps_that_pass_their_own_mask(tiny_dataset):
+    """Labels written in GSNet's output format (the seed, its template view, the best lattice-good cell),
+    decoded by ``GSNet.decode`` and placed in the world as the policy places them, are free of collision
+    under the dataset's execution model: the targets describe exactly the grasps the network will run."""
+    from grasp_bench.grasp import GraspSet
+    from grasp_bench.policies.neural.models import GSNet, SeedPrediction
+    from grasp_bench.simgraspnet.labels import DEPTHS_M
+    from grasp_bench.simgraspnet.scenes import grasp_collision
+    from grasp_bench.simgraspnet.train import SimGraspNetDataset, _seed_labels, lattice_collision
+
+    ds = SimGraspNetDataset(tiny_dataset)
+    rng = np.random.default_rng(0)
+    s = ds.sample(0, 3000, "scene", rng)
+    on_objects = np.flatnonzero(s["objectness"] > 0)
+    seeds = s["points"][rng.choice(on_objects, min(256, len(on_objects)), replace=False)].astype(np.float64)
+    first = _seed_labels(s, seeds, np.zeros(len(seeds), int))
+    view = np.where(first["view"].max(axis=1) > 0, first["view"].argmax(axis=1), 0)
+    lat = lattice_collision(s, seeds, view, _seed_labels(s, seeds, view))
+    good = lat["valid"][:, None, None] & (lat["mu"] > 0) & ~lat["collision"] & (lat["width"] <= 0.1)
+    keep = good.any(axis=(1, 2))
+    assert keep.sum() >= 5, "the tiny scene should have lattice-good targets"
+    score = np.where(good, 1.1 - lat["mu"], 0.0)[keep]
+    model = GSNet()
+    pred = SeedPrediction(seed_xyz=torch.from_numpy(seeds[keep]).float(),
+                          view_xyz=model.template_views[torch.from_numpy(view[keep])],
+                          head={"score": torch.from_numpy(score).float().permute(1, 2, 0),
+                                "width": torch.from_numpy(lat["width"][keep] * 10 / 1.2).float().permute(1, 2, 0)},
+                          num_graspable=int(keep.sum()))
+    world = GraspSet(model.decode(pred)).transformed(s["T_world_camera"])
+    geo = s["scene"].geometry(s["dataset_config"])
+    owner = lat["owner"][keep]
+    depth_bin = np.abs(np.asarray(DEPTHS_M)[None, :] - world.depths[:, None]).argmin(axis=1)
+    for i in np.unique(owner):
+        sel = np.flatnonzero(owner == i)
+        # the mask was tested at the angle's widest depth (lattice_collision): test at that width, not
+        # decode's float32 round trip of it
+        cell = score[sel].reshape(len(sel), -1).argmax(axis=1)
+        widths = lat["width"][keep][sel][np.arange(len(sel)), cell // 4].max(axis=1)
+        coll = grasp_collision(world.translations[sel], world.rotations[sel], widths, geo["surface"], geo["model"],
+                               obj=geo["objects"][i])
+        assert not coll[np.arange(len(sel)), depth_bin[sel]].any()

@@ -367,6 +367,17 @@ def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_poin
     return out.reshape(labels.scores.shape)
 
 
+def execution_model_from_dict(d: dict | None) -> ExecutionModel | None:
+    """The ExecutionModel a dataset's ``dataset.json`` recorded (``SceneDataConfig.to_dict``); None stays None."""
+    if d is None:
+        return None
+    d = dict(d)
+    if isinstance(d.get("fingers"), dict):
+        d["fingers"] = GripperGeometry(**d["fingers"])
+    known = set(ExecutionModel.__dataclass_fields__)
+    return ExecutionModel(**{k: v for k, v in d.items() if k in known})
+
+
 def _valid(scores: np.ndarray, collision: np.ndarray, max_mu: float) -> np.ndarray:
     return (scores > 0) & (scores <= max_mu + 1e-6) & ~collision
 

@@ -95,6 +95,12 @@ class TrainConfig:
     min-max-normalised view scores) or ``label`` (a seed with any labelled view draws it from its label
     view graspness). Our execution-model masks leave about 0.2 % of label grasps, so predicted views are
     nearly always empty and the grasp heads see almost only "no grasp" targets."""
+    lattice_masks: bool = False
+    """Mask each seed's grasp targets as the network will express them: its camera template view and
+    15-degree bin, centred on the seed, tested against the scene with the dataset's ExecutionModel
+    (:func:`lattice_collision`). Off: the masks of the object-frame label grasps they are re-indexed from,
+    which the 300-view x 12-bin lattice moves by 6-9 degrees (simgraspnet/lattice.py); in clutter with a
+    millimetre of clearance that turns many masked-good targets into collisions."""
     balanced_score: bool = False
     """GSNet: average the score loss over label-grasp cells and empty cells separately, then weight the
     two equally (the paper's loss is one mean over all cells, dominated by empty ones here)."""
@@ -144,8 +150,10 @@ class _Scene:
 
     def __init__(self, folder: Path, label_dir: Path, label_cache: dict) -> None:
         meta = json.loads((folder / "scene.json").read_text())
+        self.meta = meta
         data = np.load(folder / "scene.npz")
         self.poses = data["poses_world"]
+        self._geometry = None
         self.objects = []
         for i, fname in enumerate(meta["label_files"]):
             if fname not in label_cache:
@@ -157,6 +165,28 @@ class _Scene:
                 "view_graspness": data[f"view_graspness_{i}"].astype(np.float32),
                 **{k: data[f"{k}_{i}"] for k in ("eco_angle", "eco_depth", "eco_score", "eco_width")},
             })
+
+
+    def geometry(self, dataset_config: dict) -> dict:
+        """The scene's surface (world, m), each object's GraspedObject and the dataset's ExecutionModel, as
+        ``make_scene`` built its masks from them; computed on first use (meshes are loaded then)."""
+        if self._geometry is None:
+            import trimesh
+
+            from grasp_bench.scene.object_set import load_object_set
+            from grasp_bench.simgraspnet.labels import collision_points
+            from grasp_bench.simgraspnet.scenes import execution_model_from_dict, grasped_object
+
+            spec = self.meta["spec"]
+            object_set = load_object_set(spec["object_set"])
+            meshes = [trimesh.load(str(object_set.get(n).visual_mesh), force="mesh", process=False)
+                      for n in self.meta["object_names"]]
+            voxel = float(dataset_config.get("collision_voxel_m", 0.004))
+            surface = np.concatenate([transform_points(T, collision_points(m, voxel, spec["seed"]))
+                                      for m, T in zip(meshes, self.poses)])
+            self._geometry = {"surface": surface, "objects": [grasped_object(m, T) for m, T in zip(meshes, self.poses)],
+                              "model": execution_model_from_dict(dataset_config.get("execution"))}
+        return self._geometry
 
 
 class SimGraspNetDataset:
@@ -196,7 +226,8 @@ class SimGraspNetDataset:
         idx = rng.choice(n, num_points, replace=False) if n >= num_points else np.concatenate(
             [np.arange(n), rng.choice(n, num_points - n, replace=True)])
         return {"points": pts[idx], "objectness": (seg[idx] > 0).astype(np.int64), "graspness": g[idx].astype(np.float32),
-                "segmentation": seg[idx], "rows": idx, "scene": self.scene(name), "T_world_camera": T_wc}
+                "segmentation": seg[idx], "rows": idx, "scene": self.scene(name), "T_world_camera": T_wc,
+                "dataset_config": self.meta.get("config", {})}
 
 
 _VIEWS = grasp_views(300).astype(np.float64)
@@ -240,12 +271,14 @@ def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> di
     out = {"valid": dist < LABEL_RADIUS_M, "view": np.zeros((m, 300), np.float32),
            "mu": np.zeros((m, 12, 4), np.float32), "width": np.zeros((m, 12, 4), np.float32),
            "collision": np.ones((m, 12, 4), bool), "eco_angle": np.full(m, 12), "eco_depth": np.full(m, 4),
-           "eco_score": np.zeros(m, np.float32), "eco_width": np.full(m, 0.1, np.float32)}
+           "eco_score": np.zeros(m, np.float32), "eco_width": np.full(m, 0.1, np.float32),
+           "owner": np.full(m, -1)}
     for i, obj in enumerate(scene.objects):
         sel = np.nonzero(owner[nn] == i)[0]
         if len(sel) == 0:
             continue
         p = local[nn[sel]]
+        out["owner"][sel] = i
         perm, shift = matches[i]
         out["view"][sel] = obj["view_graspness"][p][:, perm]
         t = view_idx[sel]
@@ -260,6 +293,35 @@ def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> di
             out[k][sel] = obj[k][p, v]
         has = out["eco_angle"][sel] < NUM_ANGLES
         out["eco_angle"][sel[has]] = (out["eco_angle"][sel[has]] + shift[t[has]]) % NUM_ANGLES
+    return out
+
+
+def lattice_collision(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray, labels: dict) -> dict:
+    """``labels`` (from :func:`_seed_labels`) with their collision masks and ECO targets recomputed for
+    the grasps the network expresses: seed ``seed_xyz`` (camera, m), template view ``view_idx``, angle bin
+    k, each label depth; the width of the label cell. Only cells with a label grasp are tested (the rest
+    stay masked)."""
+    from grasp_bench.simgraspnet.scenes import economic_labels, grasp_collision
+
+    geo = sample["scene"].geometry(sample["dataset_config"])
+    out = dict(labels)
+    coll = np.ones_like(labels["collision"])
+    seeds, angles = np.nonzero(labels["valid"][:, None] & (labels["mu"] > 0).any(axis=2))
+    if len(seeds):
+        T_wc = np.asarray(sample["T_world_camera"], dtype=np.float64)
+        R_world = np.einsum("ij,njk->nik", T_wc[:3, :3],
+                            approach_to_rotation(-_VIEWS[view_idx[seeds]], angles * np.pi / NUM_ANGLES))
+        centres = transform_points(T_wc, seed_xyz[seeds])
+        widths = labels["width"][seeds, angles].max(axis=1)
+        owner = labels["owner"][seeds]
+        for i in np.unique(owner[owner >= 0]):
+            sel = owner == i
+            coll[seeds[sel], angles[sel]] = grasp_collision(centres[sel], R_world[sel], widths[sel], geo["surface"],
+                                                            geo["model"], obj=geo["objects"][i])
+    out["collision"] = coll
+    eco = economic_labels(labels["mu"][:, None], labels["width"][:, None], coll[:, None])
+    for k in ("eco_angle", "eco_depth", "eco_score", "eco_width"):
+        out[k] = np.where(labels["valid"], eco[k][:, 0], labels[k] if k != "eco_score" else 0.0).astype(labels[k].dtype)
     return out
 
 
@@ -329,6 +391,8 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
             view_idx[has] = drawn
             view_idx = view_idx.to(dev)
             labels = _seed_labels(sample, seed_np, view_idx.cpu().numpy())
+    if config.lattice_masks:
+        labels = lattice_collision(sample, seed_np, view_idx.cpu().numpy(), labels)
     losses["view"] = F.smooth_l1_loss(view_score[0].T, torch.from_numpy(labels["view"]).to(dev))
     template = model.template_views.to(dev)
     vp_rot = viewpoint_to_matrix(-template[view_idx], torch.zeros(len(view_idx), device=dev))
