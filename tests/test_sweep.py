@@ -67,6 +67,7 @@ def test_a_yaml_config_with_nested_settings_reads_as_its_toml_twin(tmp_path):
     ({"seeds": [0]}, "policies: missing"),
     ({"policies": [{"name": "random", "arg": {"a": 1}}]}, "policies[0].arg: unknown key"),
     ({"policies": [{"label": "x"}]}, "policies[0].name: missing"),
+    ({"policies": [{"name": "antipodal"}, {"name": "no_such_policy"}]}, "policies[1].name: no policy"),
     ({"policies": [{"name": "random"}], "noise": ["loud"]}, "noise:"),
     ({"policies": [{"name": "random"}], "suites": ["no_such_suite"]}, "suites:"),
     ({"policies": [{"name": "random"}], "settings": {"executor.lift_height_m": "high"}}, "settings:"),

@@ -203,27 +203,10 @@ def parse_sweep_config(data: Mapping[str, Any], source: str = "<sweep>", base_di
         raise _error(source, unknown[0], f"unknown key; known: {', '.join(sorted(_TOP_KEYS))}")
     if "policies" not in data:
         raise _error(source, "policies", "missing: add at least one [[policies]] table with a name")
-    seeds = _int_list(source, "seeds", data.get("seeds", [0]), allow_range=True)
-    scenes = _int_list(source, "scenes", data["scenes"], allow_range=False) if "scenes" in data else None
-    suites = _str_list(source, "suites", data.get("suites", ["delicate"]))
-    noises = _str_list(source, "noise", data.get("noise", [BenchConfig().sensor.noise]))
-    settings = data.get("settings", {})
-    if not isinstance(settings, Mapping):
-        raise _error(source, "settings", f"expected a table of SECTION.FIELD = VALUE, got {settings!r}")
-    settings = _dotted(settings)
-    for path, listed in (("scene.suite", "suites"), ("sensor.noise", "noise")):
-        if path in settings:
-            raise _error(source, f"settings.{path}", f"set it with the top-level {listed} list")
-    _check_settings(source, "settings", settings)
-    for suite in suites:
-        _check_settings(source, "suites", {"scene.suite": suite})
-    for noise in noises:
-        _check_settings(source, "noise", {"sensor.noise": noise})
-    retries, jobs = data.get("retries", 2), data.get("jobs", 1)
-    for key, value, low in (("retries", retries, 0), ("jobs", jobs, 1)):
+    axes = _axes(source, data)
+    for key, value, low in (("retries", data.get("retries", 2), 0), ("jobs", axes["jobs"], 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise _error(source, key, f"expected a whole number >= {low}, got {value!r}")
-    name = data.get("name", Path(source).stem)
     out = data.get("out")
     if out is not None and (not isinstance(out, str) or not out):
         raise _error(source, "out", f"expected a folder path, got {out!r}")
@@ -232,42 +215,7 @@ def parse_sweep_config(data: Mapping[str, Any], source: str = "<sweep>", base_di
         policies = [policies]
     if not isinstance(policies, list) or not policies:
         raise _error(source, "policies", "expected a list of [[policies]] tables, each with a name")
-    cells: list[SweepCell] = []
-    for i, entry in enumerate(policies):
-        where = f"policies[{i}]"
-        if not isinstance(entry, Mapping):
-            raise _error(source, where, f"expected a table with a name, got {entry!r}")
-        bad = sorted(set(entry) - _POLICY_KEYS)
-        if bad:
-            raise _error(source, f"{where}.{bad[0]}", f"unknown key; known: {', '.join(sorted(_POLICY_KEYS))}")
-        policy = entry.get("name")
-        if not isinstance(policy, str) or not policy:
-            raise _error(source, f"{where}.name", "missing: name a registered policy (`grasp-bench list`)")
-        checkpoints: list[str | None] = [None]
-        if "checkpoints" in entry:
-            checkpoints = []
-            for ck in _str_list(source, f"{where}.checkpoints", entry["checkpoints"]):
-                ck_path = (base_dir / ck).expanduser().resolve()
-                if not ck_path.is_file():
-                    raise _error(source, f"{where}.checkpoints", f"{ck_path} does not exist (paths are relative "
-                                 f"to the config's folder)")
-                checkpoints.append(str(ck_path))
-        variants = _variants(source, f"{where}.args", entry.get("args"))
-        label = entry.get("label")
-        if label is not None and (not isinstance(label, str) or not _LABEL_UNSAFE.sub("", label)):
-            raise _error(source, f"{where}.label", f"expected a short name, got {label!r}")
-        several = len(checkpoints) * len(variants) > 1
-        for checkpoint in checkpoints:
-            for options in variants:
-                auto = _label(policy, checkpoint, options)
-                cell_label = auto if label is None else _LABEL_UNSAFE.sub("_", label)
-                if label is not None and several:  # the label names the entry; the variant tells cells apart
-                    cell_label += "-" + auto.removeprefix(policy).lstrip("-")
-                for suite in suites:
-                    for noise in noises:
-                        cells.append(SweepCell(label=cell_label, policy=policy, options=options, checkpoint=checkpoint,
-                                               suite=suite, noise=noise, seeds=seeds, scenes=scenes,
-                                               settings=dict(settings), jobs=jobs))
+    cells = [cell for i, entry in enumerate(policies) for cell in _entry_cells(source, i, entry, base_dir, axes)]
     seen: set[tuple[str, str, str]] = set()
     for cell in cells:
         key = (cell.suite, cell.noise, cell.label)
@@ -275,7 +223,77 @@ def parse_sweep_config(data: Mapping[str, Any], source: str = "<sweep>", base_di
             raise _error(source, "policies", f"two cells would write {'/'.join(key)}; give the entries distinct labels")
         seen.add(key)
         _check_settings(source, "settings", cell.run_config)  # a combination the parts allow may not fit
-    return SweepConfig(name=str(name), cells=tuple(cells), out=Path(out) if out else None, retries=retries)
+    return SweepConfig(name=str(data.get("name", Path(source).stem)), cells=tuple(cells),
+                       out=Path(out) if out else None, retries=data.get("retries", 2))
+
+
+def _axes(source: str, data: Mapping[str, Any]) -> dict[str, Any]:
+    """The grid's shared keys, each checked: seeds, scenes, suites, noise tiers, settings, jobs."""
+    settings = data.get("settings", {})
+    if not isinstance(settings, Mapping):
+        raise _error(source, "settings", f"expected a table of SECTION.FIELD = VALUE, got {settings!r}")
+    settings = _dotted(settings)
+    for path, listed in (("scene.suite", "suites"), ("sensor.noise", "noise")):
+        if path in settings:
+            raise _error(source, f"settings.{path}", f"set it with the top-level {listed} list")
+    axes = {
+        "seeds": _int_list(source, "seeds", data.get("seeds", [0]), allow_range=True),
+        "scenes": _int_list(source, "scenes", data["scenes"], allow_range=False) if "scenes" in data else None,
+        "suites": _str_list(source, "suites", data.get("suites", ["delicate"])),
+        "noises": _str_list(source, "noise", data.get("noise", [BenchConfig().sensor.noise])),
+        "settings": settings, "jobs": data.get("jobs", 1),
+    }
+    _check_settings(source, "settings", settings)
+    for suite in axes["suites"]:
+        _check_settings(source, "suites", {"scene.suite": suite})
+    for noise in axes["noises"]:
+        _check_settings(source, "noise", {"sensor.noise": noise})
+    return axes
+
+
+def _entry_cells(source: str, i: int, entry, base_dir: Path, axes: dict[str, Any]) -> list[SweepCell]:
+    """The cells of the ``i``-th ``[[policies]]`` table: its checkpoints x argument variants x suites x
+    noise tiers."""
+    from grasp_bench.policies.registry import available_policies
+
+    where = f"policies[{i}]"
+    if not isinstance(entry, Mapping):
+        raise _error(source, where, f"expected a table with a name, got {entry!r}")
+    bad = sorted(set(entry) - _POLICY_KEYS)
+    if bad:
+        raise _error(source, f"{where}.{bad[0]}", f"unknown key; known: {', '.join(sorted(_POLICY_KEYS))}")
+    policy = entry.get("name")
+    if not isinstance(policy, str) or not policy:
+        raise _error(source, f"{where}.name", "missing: name a registered policy (`grasp-bench list`)")
+    known = available_policies()
+    if policy not in known:
+        raise _error(source, f"{where}.name", f"no policy {policy!r} is registered; known: {', '.join(sorted(known))}")
+    checkpoints: list[str | None] = [None]
+    if "checkpoints" in entry:
+        checkpoints = []
+        for ck in _str_list(source, f"{where}.checkpoints", entry["checkpoints"]):
+            ck_path = (base_dir / ck).expanduser().resolve()
+            if not ck_path.is_file():
+                raise _error(source, f"{where}.checkpoints", f"{ck_path} does not exist (paths are relative "
+                             f"to the config's folder)")
+            checkpoints.append(str(ck_path))
+    variants = _variants(source, f"{where}.args", entry.get("args"))
+    label = entry.get("label")
+    if label is not None and (not isinstance(label, str) or not _LABEL_UNSAFE.sub("", label)):
+        raise _error(source, f"{where}.label", f"expected a short name, got {label!r}")
+    several = len(checkpoints) * len(variants) > 1
+    cells = []
+    for checkpoint in checkpoints:
+        for options in variants:
+            auto = _label(policy, checkpoint, options)
+            cell_label = auto if label is None else _LABEL_UNSAFE.sub("_", label)
+            if label is not None and several:  # the label names the entry; the variant tells cells apart
+                cell_label += "-" + auto.removeprefix(policy).lstrip("-")
+            cells += [SweepCell(label=cell_label, policy=policy, options=options, checkpoint=checkpoint, suite=suite,
+                                noise=noise, seeds=axes["seeds"], scenes=axes["scenes"],
+                                settings=dict(axes["settings"]), jobs=axes["jobs"])
+                      for suite in axes["suites"] for noise in axes["noises"]]
+    return cells
 
 
 def _check_settings(source: str, key: str, assignments: Mapping | Callable[[], object]) -> None:
