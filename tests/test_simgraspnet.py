@@ -353,6 +353,8 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     s = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1)
     assert s.seed_views_distinct == 1.0 and s.top50_views == 1.0  # a collapsed view head, caught
     assert 0 < s.label_view_seeds <= 1 and 0 <= s.top50_good <= 1 and 0 <= s.top50_collision <= 1
+    lattice = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1, lattice_masks=True)
+    assert lattice.objectness_recall == s.objectness_recall and 0 <= lattice.top50_good <= 1
     assert s.views == 1 and s.points == 2000 and 0 < s.object_fraction < 1
     assert s.objectness_recall == 1.0 and s.seed_recall == 1.0
     assert s.objects >= 1 and s.object_coverage == 1.0  # every graspable object has seeds

@@ -261,9 +261,10 @@ def cmd_checkpoint_score(args) -> int:
 
     model = load_model(Path(args.path))
     points = args.num_points or (15000 if model.family == "gsnet" else 20000)  # the policies' defaults
-    score = score_checkpoint(model, Path(args.data), points, args.graspness, args.views, args.seed)
+    score = score_checkpoint(model, Path(args.data), points, args.graspness, args.views, args.seed,
+                             lattice_masks=args.lattice_masks)
     print(json.dumps({"checkpoint": args.path, "family": model.family, "data": args.data, "num_points": points,
-                      "graspness": args.graspness, **score.to_dict()}, indent=2))
+                      "graspness": args.graspness, "lattice_masks": args.lattice_masks, **score.to_dict()}, indent=2))
     return EXIT_OK
 
 
@@ -321,6 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--views", type=int, default=None, help="score this many views, evenly spread (default all)")
     score.add_argument("--num-points", type=int, default=None, help="points per view (default: the policy's)")
     score.add_argument("--seed", type=int, default=0)
+    score.add_argument("--lattice-masks", action="store_true",
+                       help="judge the decoded grasps with masks of the grasps as decoded (train --lattice-masks)")
     score.set_defaults(func=cmd_checkpoint_score)
 
     p = sub.add_parser("list", help="suites, policies and object sets")

@@ -114,11 +114,13 @@ def _ratio(a: float, b: float) -> float:
 
 
 def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = "scene",
-                     max_views: int | None = None, seed: int = 0) -> CheckpointScore:
+                     max_views: int | None = None, seed: int = 0, lattice_masks: bool = False) -> CheckpointScore:
     """Score ``model`` (a built network, e.g. from ``load_model``) on the views of the dataset ``data``.
 
     ``num_points`` points are sampled per view (seeded) as at inference; ``max_views`` takes that many
-    views evenly spread over the dataset (None: all); ``graspness`` picks the label (scene or instance)."""
+    views evenly spread over the dataset (None: all); ``graspness`` picks the label (scene or instance);
+    ``lattice_masks`` judges the grasp heads with the masks of the grasps as decoded
+    (:func:`~grasp_bench.simgraspnet.train.lattice_collision`), as ``train --lattice-masks`` trains them."""
     from grasp_bench.simgraspnet.train import SimGraspNetDataset
 
     if graspness not in ("scene", "instance"):
@@ -133,7 +135,7 @@ def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = 
     pred_g, label_g = [], []
     seed_both = seed_label = seed_pred = 0
     covered = graspable_objects = 0
-    heads = _HeadTally()
+    heads = _HeadTally(lattice_masks)
     model.eval()
     for index in picks:
         sample = dataset.sample(int(index), num_points, graspness, rng)
@@ -184,7 +186,8 @@ def _instance_label(dataset, index: int, sample: dict) -> np.ndarray:
 class _HeadTally:
     """Accumulates the grasp-head diagnostics (module docstring) over views."""
 
-    def __init__(self) -> None:
+    def __init__(self, lattice_masks: bool = False) -> None:
+        self.lattice_masks = lattice_masks
         self.views, self.widths, self.stds = [], [], []
         self.pred_score, self.label_score, self.width_err = [], [], []
         self.top1_good, self.top1_chance, self.top5 = [], [], []
@@ -212,6 +215,10 @@ class _HeadTally:
 
         seed_xyz = pred.seed_xyz.double().numpy()
         labels = _seed_labels(sample, seed_xyz, view_idx)
+        if self.lattice_masks:
+            from grasp_bench.simgraspnet.train import lattice_collision
+
+            labels = lattice_collision(sample, seed_xyz, view_idx, labels)
         angle, depth = _decoded_cells(model, pred)
         self.seed_views.append(len(np.unique(view_idx)))
         self.label_dense.append(float((labels["valid"] & (labels["view"].max(axis=1) > 0)).mean()))
