@@ -79,6 +79,11 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f"{path}{listed} (default: {defaults[path]})")
     parser.add_argument("--set", dest="config_set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                         help="any setting of the config tree, e.g. executor.lift_height_m=0.15 (repeatable)")
+    from grasp_bench.sensors.mount import MOUNT_PRESETS
+
+    parser.add_argument("--mount", dest="config_mount", default=None, metavar="NAME",
+                        help=f"a named camera mount, sets sensor.mount: {', '.join(MOUNT_PRESETS)} "
+                             "(default: tripod_30deg; docs/sensors.md)")
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,6 +97,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> BenchConfig:
     """The BenchConfig that the flags of ``add_config_arguments`` describe (checked and typed)."""
     assignments: dict[str, str] = {}
+    mount = getattr(args, "config_mount", None)
+    if mount is not None:
+        from grasp_bench.sensors.mount import mount_preset
+
+        assignments.update(mount_preset(mount).overrides())  # --set sensor.mount.* below may refine it
     for pair in args.config_set:
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():

@@ -66,6 +66,9 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--fail-if-worse", action="append", default=[], metavar="METRIC[:MARGIN]",
                    help="exit 1 when the CI upper bound of (candidate - baseline) for METRIC is below -MARGIN "
                         "(absolute rate, default 0), e.g. success_rate:0.05; repeatable")
+    p.add_argument("--vary", action="append", default=[], metavar="SETTING",
+                   help="a setting the runs may differ in, the one being compared (repeatable), e.g. sensor.noise "
+                        "or sensor.mount; every other setting must still match")
     p.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples (default 10000)")
     p.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap (default 0)")
     p.add_argument("--report-md", metavar="PATH", help="also write the Markdown report here")
@@ -126,7 +129,7 @@ def cmd_compare(args) -> int:
         paths = [Path(p) for p in args.results]
         if args.policies:
             paths += _evaluate(args, seeds)
-        report = compare_results(paths, gates, bootstrap)
+        report = compare_results(paths, gates, bootstrap, vary=args.vary)
     except GraspBenchError as exc:
         print(f"grasp-bench compare: error: {exc}", file=sys.stderr)
         return EXIT_CANNOT_COMPARE

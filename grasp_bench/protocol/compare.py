@@ -3,7 +3,9 @@
 Two result folders are compared only when they were made under the same protocol (suite, object-set
 content hash, scenes and seeds, every setting of the config tree (``grasp_bench.config``) such as
 noise tier, camera, executor, backend, and the grasp_bench and pybullet versions); anything else raises
-:class:`IncomparableResultsError` naming the field and both values.
+:class:`IncomparableResultsError` naming the field and both values. The exception is what the comparison
+is about: settings named in ``vary`` (``--vary sensor.noise``: the same policy under two sensor tiers) may
+differ, and each comparison lists how they do.
 
 The unit of resampling is one episode, identified by (scene, seed): both runs saw the same table
 layout, so the pair is kept together. Each resample draws units with replacement and recomputes every
@@ -239,10 +241,35 @@ def _protocol_values(baseline: ResultSet, candidate: ResultSet):
         yield label, _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
 
 
-def check_comparable(baseline: ResultSet, candidate: ResultSet) -> list[str]:
-    """Raise IncomparableResultsError on the first protocol field that differs; return warnings."""
+def _varied_labels(baseline: ResultSet, candidate: ResultSet, vary) -> dict[str, tuple[str, object, object]]:
+    """Protocol label -> (setting key, baseline value, candidate value) of the settings ``vary`` names: dotted
+    keys of the config tree or sections of it (``sensor.mount``). The scene settings cannot vary (the
+    pairs must be the same tables); an unknown name raises ConfigError listing the known ones."""
+    sa, sb = _settings(baseline), _settings(candidate)
+    keys = [*sa, *(k for k in sb if k not in sa)]
+    out = {}
+    for name in vary:
+        matched = [k for k in keys if k == name or k.startswith(f"{name}.")]
+        if not matched or name.startswith("scene."):
+            raise ConfigError(f"--vary {name}: not a setting that may differ between paired runs; name a config "
+                              f"key or section outside scene.* (e.g. sensor.noise, sensor.mount): "
+                              f"{', '.join(k for k in keys if not k.startswith('scene.'))}")
+        for key in matched:
+            out[_SETTING_LABELS.get(key, key)] = (key, sa.get(key), sb.get(key))
+    return out
+
+
+def varied_settings(baseline: ResultSet, candidate: ResultSet, vary=()) -> dict[str, list]:
+    """Setting key -> [baseline value, candidate value] of the ``vary`` settings that differ."""
+    return {key: [a, b] for key, a, b in _varied_labels(baseline, candidate, vary).values() if a != b}
+
+
+def check_comparable(baseline: ResultSet, candidate: ResultSet, vary=()) -> list[str]:
+    """Raise IncomparableResultsError on the first protocol field that differs, other than the settings
+    named in ``vary`` (see :func:`_varied_labels`); return warnings."""
+    varied = _varied_labels(baseline, candidate, vary)
     for label, a, b in _protocol_values(baseline, candidate):
-        if a != b:
+        if a != b and label not in varied:
             hint = ("re-evaluate the baseline with this version (or the candidate with the baseline's)"
                     if "version" in label else "evaluate both under the same settings")
             raise IncomparableResultsError(label, baseline.path, a, candidate.path, b, hint)
@@ -353,8 +380,9 @@ class Comparison:
         return any(g["failed"] for g in self.gates)
 
 
-def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfig()) -> dict:
+def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfig(), vary=()) -> dict:
     """Compare every result folder of ``paths[1:]`` against ``paths[0]``; returns the report dict.
+    ``vary``: settings allowed to differ (the treatment, e.g. ``("sensor.noise",)``), reported per candidate.
 
     Every folder is checked against the baseline before any statistics are computed, so an
     incomparable folder fails the whole comparison. The report is JSON-able; ``report["gate_failed"]``
@@ -366,7 +394,8 @@ def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfi
     gates = [g if isinstance(g, Gate) else parse_gate(g) for g in gates]
     results = [load_result(p) for p in paths]
     baseline = results[0]
-    warnings = [check_comparable(baseline, r) for r in results[1:]]
+    vary = tuple(vary)
+    warnings = [check_comparable(baseline, r, vary) for r in results[1:]]
     comparisons = []
     for candidate, warn in zip(results[1:], warnings):
         metrics = paired_bootstrap(baseline.counts, candidate.counts, bootstrap)
@@ -395,7 +424,7 @@ def compare_results(paths, gates=(), bootstrap: BootstrapConfig = BootstrapConfi
         "baseline": _describe(baseline),
         "comparisons": [
             {"candidate": _describe(c.candidate), "metrics": c.metrics, "gates": c.gates, "warnings": c.warnings,
-             "gate_failed": c.failed}
+             "gate_failed": c.failed, **({"varied": varied_settings(baseline, c.candidate, vary)} if vary else {})}
             for c in comparisons
         ],
         "notes": notes,
@@ -431,6 +460,8 @@ def render_markdown(report: dict) -> str:
     for comp in report["comparisons"]:
         cand = comp["candidate"]
         lines += ["", f"### `{cand['label']}` ({cand['path']})", "",
+                  *([f"Varied: {', '.join(f'`{k}` {a!r} -> {b!r}' for k, (a, b) in comp['varied'].items())}.", ""]
+                    if comp.get("varied") else []),
                   "| metric | baseline | candidate | difference, pts [95 % CI] | verdict |",
                   "|---|---|---|---|---|"]
         for metric in METRIC_TABLE:

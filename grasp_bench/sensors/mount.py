@@ -4,6 +4,11 @@ Layout (world frame, z up, table top at z = 0): the FR3 base sits at the origin 
 workspace (``grasp_bench.workspace.Workspace``) is centred at (0.5, 0, 0), and the D435 stands on a tripod
 across the table from the robot (larger x), looking back and down at the workspace centre, as in
 GraspNet-1Billion's RealSense scenes (about 0.45-0.59 m from the objects, research/depth_sim.md §1.4).
+
+Named mounts (:data:`MOUNT_PRESETS`, ``grasp-bench evaluate --mount NAME``): ``tripod_30deg``, the default,
+30 degrees from vertical; ``graspnet_rig``, 17.5 degrees from vertical, the steeper view of the
+GraspNet-style rigs (issue 17: "about 15-20 deg from vertical"), at the same 0.5 m so that only the tilt
+changes. docs/sensors.md has what each sees (results/camera_presets.md).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import numpy as np
 from grasp_bench.errors import ConfigError
 from grasp_bench.workspace import Workspace
 
-__all__ = ["TripodMount", "look_at"]
+__all__ = ["MOUNT_PRESETS", "TripodMount", "look_at", "mount_preset"]
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -101,3 +106,26 @@ class TripodMount:
     def distance_m(self) -> float:
         """Distance from the camera to its target, metres."""
         return float(np.linalg.norm(np.subtract(self.target, self.eye)))
+
+    def overrides(self) -> dict[str, str]:
+        """This mount as ``--set`` assignments of the config tree (``sensor.mount.eye`` = "x,y,z", ...)."""
+        return {f"sensor.mount.{name}": ",".join(repr(float(c)) for c in getattr(self, name))
+                for name in ("eye", "target", "up")}
+
+
+MOUNT_PRESETS: dict[str, TripodMount] = {
+    # The benchmark's tripod: 60 deg below horizontal (30 deg from vertical), 0.5 m from the workspace centre.
+    "tripod_30deg": TripodMount(),
+    # A GraspNet-style rig looking down 17.5 deg from vertical (the middle of issue 17's 15-20 deg), same
+    # distance and azimuth, so that a comparison with the default isolates the tilt.
+    "graspnet_rig": TripodMount.looking_at(distance_m=0.5, elevation_deg=72.5),
+}
+"""Named camera mounts; ``tripod_30deg`` is ``TripodMount()``, the default of every suite."""
+
+
+def mount_preset(name: str) -> TripodMount:
+    """The mount called ``name`` (:data:`MOUNT_PRESETS`); ConfigError naming the presets otherwise."""
+    try:
+        return MOUNT_PRESETS[name]
+    except (KeyError, TypeError):
+        raise ConfigError(f"unknown camera mount {name!r}; choose one of: {', '.join(MOUNT_PRESETS)}") from None
