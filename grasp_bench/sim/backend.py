@@ -1,9 +1,10 @@
 """What the rest of grasp-bench may ask of a physics backend: the ``World`` and ``Robot`` protocols.
 
-The executor, the scene settler and the env are written against these; ``sim/pybullet_*.py`` implements
-them, and a second backend (SAPIEN) implements the same methods. Nothing outside ``grasp_bench/sim/``
-imports a simulator: body ids, clients and link indices stay behind this interface. Units: metres,
-seconds, newtons; poses are 4 x 4 world-frame matrices of body frames.
+The executor, the scene settler and the env are written against these; ``sim/pybullet_*.py`` and
+``sim/sapien_*.py`` implement them, and ``make_world`` / ``make_robot`` pick one by
+``PhysicsConfig.backend``. Nothing outside ``grasp_bench/sim/`` imports a simulator: body ids, clients
+and link indices stay behind this interface. Units: metres, seconds, newtons; poses are 4 x 4 world-frame
+matrices of body frames.
 """
 
 from __future__ import annotations
@@ -130,15 +131,29 @@ class FloatingHand(Robot, Protocol):
 
 
 def make_world(physics: PhysicsConfig | None = None) -> World:
-    """An empty world (the table only) of ``physics.backend``."""
+    """An empty world (the table only) of ``physics.backend``. The simulator is imported here, lazily:
+    a missing sapien raises ConfigError naming ``pip install 'grasp-bench[sapien]'``."""
     physics = physics or PhysicsConfig()
-    from grasp_bench.sim.pybullet_world import PyBulletWorld  # the only backend built so far
+    if physics.backend == "sapien":
+        from grasp_bench.sim.sapien_world import SapienWorld
+
+        return SapienWorld(physics)
+    from grasp_bench.sim.pybullet_world import PyBulletWorld
 
     return PyBulletWorld(physics)
 
 
 def make_robot(world: World, description: RobotDescription, mode: str) -> Robot:
-    """The robot of executor ``mode`` ("arm": the FR3; "floating": a free hand) in ``world``."""
+    """The robot of executor ``mode`` ("arm": the FR3; "floating": a free hand) in ``world``, of the
+    world's own backend."""
+    if world.physics.backend == "sapien":
+        if mode == "arm":
+            from grasp_bench.sim.sapien_robot import SapienRobot
+
+            return SapienRobot(world, description)
+        from grasp_bench.sim.sapien_hand import SapienFloatingHand
+
+        return SapienFloatingHand(world, description)
     if mode == "arm":
         from grasp_bench.sim.pybullet_robot import PyBulletRobot
 

@@ -6,8 +6,24 @@ from dataclasses import dataclass
 
 from grasp_bench.errors import ConfigError
 
-BACKENDS = ("pybullet",)
-"""Physics backends that are built (the SAPIEN backend is not yet)."""
+BACKENDS = ("pybullet", "sapien")
+"""Physics backends: PyBullet (the default, installed with grasp-bench) and SAPIEN 3 / PhysX on the CPU
+(the ``sapien`` extra; docs/backends.md)."""
+SAPIEN_INSTALL_HINT = "pip install 'grasp-bench[sapien]' (sapien 3.0, CPU physics; no GPU needed)"
+
+
+def _installed(module: str) -> bool:
+    """Whether ``module`` can be imported, without importing it (``sys.modules[module] = None`` counts
+    as absent, as the import system treats it)."""
+    import importlib.util
+    import sys
+
+    if module in sys.modules:
+        return sys.modules[module] is not None
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 @dataclass(frozen=True)
@@ -16,11 +32,12 @@ class PhysicsConfig:
     grasp (shared/research/robot_sim.md §3.3: 40/40 random grasps held at these settings)."""
 
     backend: str = "pybullet"
-    """Physics backend that runs the scene ("pybullet"; the SAPIEN backend is not built yet)."""
+    """Physics backend that runs the scene: "pybullet" or "sapien" (PhysX on the CPU; docs/backends.md)."""
     time_step_s: float = 1.0 / 240.0
     """Simulation step (s); 240 Hz is PyBullet's default and the VGN/GIGA setting."""
     solver_iterations: int = 150
-    """Constraint solver iterations per step; the stock 50 lets 5 g objects tunnel or be ejected."""
+    """Constraint solver iterations per step (PyBullet's; the stock 50 lets 5 g objects tunnel or be
+    ejected). PhysX's TGS solver takes its own counts (``sim/sapien_world.py``)."""
     gravity_mps2: float = 9.81
     """Gravity along -z (m/s^2)."""
     table_friction: float = 0.5
@@ -34,8 +51,9 @@ class PhysicsConfig:
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
-            raise ConfigError(f"unknown backend {self.backend!r}; available: {', '.join(BACKENDS)} "
-                              "(the SAPIEN backend is not built yet)")
+            raise ConfigError(f"unknown backend {self.backend!r}; available: {', '.join(BACKENDS)}")
+        if self.backend == "sapien" and not _installed("sapien"):
+            raise ConfigError(f"physics backend 'sapien' needs the sapien package: {SAPIEN_INSTALL_HINT}")
         for name in ("time_step_s", "solver_iterations", "settle_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"PhysicsConfig.{name} must be positive, got {getattr(self, name)!r}")
