@@ -76,6 +76,9 @@ def main() -> None:
         lines.append(f"| `{r['mount']}` | {r['tilt_from_vertical_deg']:.1f} deg | {100 * r['visible_fraction']:.1f}% "
                      f"of {r['objects']} | {100 * r['episodes_all_visible']:.0f}% | {r['median_object_pixels']} / "
                      f"{r['p10_object_pixels']} | {r['median_object_depth_m']:.3f} m |")
+    lines += ["", "Closed loop (antipodal, seeds 0-4, `fast` tier) under each mount: `camera_presets/compare.md`, made by",
+              "`grasp-bench compare results/sensor_tiers/fast/antipodal results/camera_presets/graspnet_rig/antipodal "
+              "--vary sensor.mount`."]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps({"seeds": args.seeds, "min_pixels": args.min_pixels,
                                                          "rows": rows}, indent=2) + "\n")
