@@ -15,7 +15,9 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +43,25 @@ IR_1280x720 = SensorModel(
     intrinsics=CameraIntrinsics(width=1280, height=720, fx=640.3, fy=640.3, cx=639.2, cy=359.5),
     stereo_focal_px=640.3,
 )
+
+
+def alternating(fn_a, fn_b, repeats: int, warmup: int = 2) -> tuple[dict, dict]:
+    """``timed``'s summary of two functions run in turn (a, b, a, b, ...), after ``warmup`` rounds."""
+    samples: tuple[list[float], list[float]] = ([], [])
+    for i in range(warmup + repeats):
+        for fn, out in ((fn_a, samples[0]), (fn_b, samples[1])):
+            t0 = time.perf_counter()
+            fn()
+            if i >= warmup:
+                out.append((time.perf_counter() - t0) * 1e3)
+
+    def summary(values: list[float]) -> dict:
+        values = sorted(values)
+        return {"median_ms": round(statistics.median(values), 2),
+                "p90_ms": round(values[min(len(values) - 1, int(0.9 * len(values)))], 2),
+                "min_ms": round(values[0], 2)}
+
+    return summary(samples[0]), summary(samples[1])
 
 
 def stage_times(camera: D435Camera, scene, repeats: int) -> dict:
@@ -70,14 +91,12 @@ def main() -> None:
     rows = []
     for label, sensor in (("848x480", sensor_model_preset("d435_848x480")), ("1280x720", IR_1280x720)):
         camera = D435Camera(sensor_model=sensor, noise_tier="stereo")
-        camera.capture(scene, np.random.default_rng(0))  # builds the pattern and the matcher once
-        row = {"resolution": label, "stereo_frame": timed(lambda: camera.capture(scene, np.random.default_rng(1)),
-                                                          args.repeats)}
         first = D435Camera(sensor_model=sensor, noise_tier="stereo")
         first._stereo_rig["rig"] = StereoRig(sensor, first.noise_params, first._renderer, FIRST_SETTINGS)
-        first.capture(scene, np.random.default_rng(0))
-        row["stereo_frame_first_settings"] = timed(lambda: first.capture(scene, np.random.default_rng(1)),
-                                                   args.repeats)
+        # The two settings alternate, frame by frame, so that a change in the machine's load hits both.
+        current_ms, first_ms = alternating(lambda: camera.capture(scene, np.random.default_rng(1)),
+                                           lambda: first.capture(scene, np.random.default_rng(1)), args.repeats)
+        row = {"resolution": label, "stereo_frame": current_ms, "stereo_frame_first_settings": first_ms}
         row["first_settings_over_current"] = round(
             row["stereo_frame_first_settings"]["median_ms"] / row["stereo_frame"]["median_ms"], 2)
         row["stages"] = stage_times(camera, scene, args.repeats)
