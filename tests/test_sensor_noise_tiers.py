@@ -156,7 +156,9 @@ def test_stereo_plane_rms_grows_with_z_squared(stereo_planes):
     z = np.array([p[0] for p in points])
     rms = np.array([p[1] for p in points])
     assert z.max() / z.min() > 1.5
-    # Fit rms = a z^k: Intel's formula has k = 2 (research/depth_sim.md §1.2).
+    # Fit rms = a z^k: Intel's formula has k = 2 (research/depth_sim.md §1.2). Measured here (issue 17
+    # settings): k = 1.63, and 1.82 without the 1 mm output unit, a floor of 0.29 mm that weighs most on
+    # the near plane (a real z16 stream has it too).
     k, _ = np.polyfit(np.log(z), np.log(rms), 1)
     assert 1.5 < k < 2.5
     # The level: within 2.5x of Intel's formula with the measured real subpixel (s = 0.09); see
