@@ -215,3 +215,46 @@ def test_the_env_and_the_cli_accept_the_sapien_backend():
     assert "sapien" in choices_text("backend")
     with pytest.raises(ConfigError, match="unknown backend"):
         resolve(backend="mujoco")
+
+
+# -- compare across backends -----------------------------------------------------------------------
+def _result(path, backend: str, sapien_version: str | None = "3.0.3"):
+    """A hand-written result folder: 5 scenes x 5 seeds of one policy on ``backend``."""
+    from grasp_bench.protocol.runner import EPISODES_FILE, SUMMARY_JSON
+
+    path.mkdir(parents=True)
+    rows = [{"kind": "episode", "scene": scene, "scene_name": f"delicate-{scene}", "seed": seed,
+             "objects_initial": 6, "objects_removed_by_success": 5, "attempts": 7, "successes": 5, "cleared": False,
+             "size_classes_present": {"small": 5, "medium": 1, "large": 0},
+             "size_classes_removed": {"small": 4, "medium": 1, "large": 0}}
+            for scene in range(5) for seed in range(5)]
+    (path / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    summary = {"config": {"policy": "antipodal", "suite": "delicate", "seeds": list(range(5)), "scenes": None,
+                          "noise": "fast", "camera": "d435_848x480", "executor_mode": "arm", "backend": backend,
+                          "pile_size": 6, "checkpoint": None},
+               "object_set": {"name": "delicate", "content_hash": "abc123"},
+               "versions": {"grasp_bench": "0.1.0", "pybullet": "3.2.7", "sapien": sapien_version}}
+    (path / SUMMARY_JSON).write_text(json.dumps(summary))
+    return path
+
+
+def test_compare_refuses_two_backends_unless_asked_and_then_names_them(tmp_path, capsys):
+    from grasp_bench.cli import main
+    from grasp_bench.cli.compare import EXIT_CANNOT_COMPARE, EXIT_OK
+    from grasp_bench.protocol.compare import IncomparableResultsError, compare_results
+
+    pybullet = _result(tmp_path / "pybullet", "pybullet", sapien_version=None)
+    sapien = _result(tmp_path / "sapien", "sapien")
+    with pytest.raises(IncomparableResultsError, match=r"backend differs.*--vary physics\.backend") as info:
+        compare_results([pybullet, sapien])
+    assert info.value.field == "backend"
+    assert main(["compare", str(pybullet), str(sapien)]) == EXIT_CANNOT_COMPARE
+    report = compare_results([pybullet, sapien], vary=["physics.backend"])
+    assert report["comparisons"][0]["varied"] == {"physics.backend": ["pybullet", "sapien"]}
+    assert report["comparisons"][0]["metrics"]["success_rate"]["difference"] == 0.0
+    capsys.readouterr()
+    assert main(["compare", str(pybullet), str(sapien), "--vary", "physics.backend"]) == EXIT_OK
+    # Two SAPIEN runs must share the engine's version, as two PyBullet runs share PyBullet's.
+    older = _result(tmp_path / "older", "sapien", sapien_version="3.0.2")
+    with pytest.raises(IncomparableResultsError, match="sapien version"):
+        compare_results([sapien, older])

@@ -239,6 +239,10 @@ def _protocol_values(baseline: ResultSet, candidate: ResultSet):
             yield _SETTING_LABELS.get(key, key), sa.get(key), sb.get(key)
     for label, keys in _VERSION_FIELDS:
         yield label, _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
+    if sa.get("physics.backend") == sb.get("physics.backend") == "sapien":
+        # The SAPIEN engine's version matters only where both ran on it (PyBullet's is always recorded).
+        yield "sapien version", _lookup(baseline.summary, ("versions", "sapien")), \
+            _lookup(candidate.summary, ("versions", "sapien"))
 
 
 def _varied_labels(baseline: ResultSet, candidate: ResultSet, vary) -> dict[str, tuple[str, object, object]]:
@@ -271,7 +275,9 @@ def check_comparable(baseline: ResultSet, candidate: ResultSet, vary=()) -> list
     for label, a, b in _protocol_values(baseline, candidate):
         if a != b and label not in varied:
             hint = ("re-evaluate the baseline with this version (or the candidate with the baseline's)"
-                    if "version" in label else "evaluate both under the same settings")
+                    if "version" in label else
+                    "pass --vary physics.backend to compare the physics engines on purpose (docs/backends.md)"
+                    if label == "backend" else "evaluate both under the same settings")
             raise IncomparableResultsError(label, baseline.path, a, candidate.path, b, hint)
     seeds_a = sorted(_lookup(baseline.summary, ("config", "seeds")) or [])
     seeds_b = sorted(_lookup(candidate.summary, ("config", "seeds")) or [])

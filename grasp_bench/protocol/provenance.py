@@ -68,6 +68,7 @@ def versions() -> dict:
     return {
         "grasp_bench": package_version("grasp-bench"),
         "pybullet": package_version("pybullet"),
+        "sapien": package_version("sapien"),  # the SAPIEN backend's engine, where installed
         "numpy": package_version("numpy"),
         "torch": package_version("torch"),
         "open3d": package_version("open3d"),
