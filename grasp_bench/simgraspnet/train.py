@@ -299,13 +299,14 @@ def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> di
 def lattice_collision(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray, labels: dict) -> dict:
     """``labels`` (from :func:`_seed_labels`) with their collision masks and ECO targets recomputed for
     the grasps the network expresses: seed ``seed_xyz`` (camera, m), template view ``view_idx``, angle bin
-    k, each label depth; the width of the label cell. Only cells with a label grasp are tested (the rest
-    stay masked)."""
+    k, each label depth; the width of the label cell. Only cells with a label grasp are tested."""
     from grasp_bench.simgraspnet.scenes import economic_labels, grasp_collision
 
     geo = sample["scene"].geometry(sample["dataset_config"])
     out = dict(labels)
-    coll = np.ones_like(labels["collision"])
+    # As in the dataset's masks, a cell without a label grasp is not a collision; a seed without a label
+    # point keeps _seed_labels' all-masked default.
+    coll = np.broadcast_to(~labels["valid"][:, None, None], labels["collision"].shape).copy()
     seeds, angles = np.nonzero(labels["valid"][:, None] & (labels["mu"] > 0).any(axis=2))
     if len(seeds):
         T_wc = np.asarray(sample["T_world_camera"], dtype=np.float64)
