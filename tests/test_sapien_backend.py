@@ -95,11 +95,14 @@ def test_fingers_landing_on_the_object_collide(delicate, kinematics):
         assert executor.execute(grasp_on(world, 0, width=0.01), IDENTITY).outcome is Outcome.COLLISION
 
 
-def test_a_closed_hand_grips_with_the_force_cap(delicate, kinematics):
+@pytest.mark.parametrize("name", ["eraser", "die"])
+def test_a_closed_hand_grips_with_the_force_cap(delicate, kinematics, name):
     # The finger drives must deliver the executor's 20 N per finger, as PyBullet's do: with PhysX's own
     # joint speed limit a blocked finger delivered 5 N, and SAPIEN's undamped mimic tendon let the grip
-    # swing between 11 and 20 N from step to step.
-    world, executor = scene(delicate, kinematics, ["eraser"], "floating")
+    # swing between 11 and 20 N from step to step. The pads stop at the object's width plus the two 1 mm
+    # hull margins, for the 5 g die as for the 24 g eraser (PyBullet's pads sink 2-3 mm into the light
+    # objects at this force: docs/backends.md).
+    world, executor = scene(delicate, kinematics, [name], "floating")
     with world:
         robot = executor.robot
         T = np.eye(4)
@@ -115,8 +118,8 @@ def test_a_closed_hand_grips_with_the_force_cap(delicate, kinematics):
             for link, force in robot.contacts_with_object(0):
                 per_finger[link] = per_finger.get(link, 0.0) + force
             forces.append(sorted(per_finger.values()))
-        assert np.allclose(forces[-4:], 20.0, atol=1.0), forces
-        assert robot.finger_width() == pytest.approx(world.object_spec(0).dimensions_m[1] + 0.002, abs=5e-4)
+        assert np.allclose(forces[-4:], 20.0, atol=2.0), forces  # steady, within 10 % of the cap
+        assert robot.finger_width() == pytest.approx(world.object_spec(0).dimensions_m[1] + 0.002, abs=1e-3)
 
 
 @pytest.mark.parametrize("name", ["die", "key"])

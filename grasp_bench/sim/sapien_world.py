@@ -33,10 +33,12 @@ if TYPE_CHECKING:
 # -- PhysX settings (docs/backends.md, "SAPIEN settings") ----------------------------------------------
 SOLVER_POSITION_ITERATIONS = 30
 """TGS position iterations per step. PhysX's TGS solver converges in far fewer iterations than Bullet's
-sequential impulses (PyBullet needs 150, ``PhysicsConfig.solver_iterations``); 30 holds a 5 g die at 20 N
-per finger without jitter (tests/test_sapien_backend.py) and more changed no parity outcome."""
+sequential impulses (PyBullet needs 150, ``PhysicsConfig.solver_iterations``); 20 held 5-100 g objects
+in SAPIEN grasp trials (shared/research/robot_sim.md §4), 30 leaves a margin. It is also what a pressed
+finger delivers its force through: a closed hand grips with its 20 N cap to within 2 N
+(tests/test_sapien_backend.py)."""
 SOLVER_VELOCITY_ITERATIONS = 2
-"""TGS velocity iterations per step (PhysX's default is 1; 2 damps the rebound of light objects)."""
+"""TGS velocity iterations per step: one more than PhysX's default; not tuned."""
 CONTACT_OFFSET_M = 0.004
 """Distance at which PhysX starts generating (speculative) contacts. It must exceed one step of travel:
 at 1/240 s a body at 1 m/s (faster than anything but a dropped object moves here) covers 4.2 mm, so
