@@ -185,6 +185,7 @@ class SceneCache:
                 f.write(buffer.getvalue())
                 f.flush()
                 os.fsync(f.fileno())
+            os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide the file from others sharing the cache
             os.replace(tmp, self.path_for(key))
             tmp = None
         except OSError as exc:
