@@ -499,3 +499,19 @@ def test_lattice_targets_decode_to_grasps_that_pass_their_own_mask(tiny_dataset)
         coll = grasp_collision(world.translations[sel], world.rotations[sel], widths, geo["surface"], geo["model"],
                                obj=geo["objects"][i])
         assert not coll[np.arange(len(sel)), depth_bin[sel]].any()
+
+
+def test_softmax_view_loss_teaches_the_argmax_on_one_view(tiny_dataset, tmp_path):
+    """``view_loss="softmax"``: a few steps on the one view lower the view head's cross-entropy (the
+    regression's collapse to one constant view is what it exists to avoid); a bad name is refused."""
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    with pytest.raises(ConfigError, match="view-loss"):
+        TrainConfig(view_loss="hinge")
+    ckpt = tmp_path / "gsnet.safetensors"
+    cfg = TrainConfig(model="gsnet", batch_size=1, num_points=1500, num_seeds=32, lr=1e-3, view_sampling="label",
+                      view_loss="softmax", lattice_masks=True, steps=8)
+    train(tiny_dataset, ckpt, cfg, max_steps=8)
+    view = [json.loads(line)["view"] for line in log_path(ckpt).read_text().splitlines()]
+    taught = [v for v in view if v > 0]
+    assert len(taught) >= 4 and taught[-1] < taught[0]

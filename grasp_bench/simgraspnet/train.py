@@ -95,6 +95,14 @@ class TrainConfig:
     min-max-normalised view scores) or ``label`` (a seed with any labelled view draws it from its label
     view graspness). Our execution-model masks leave about 0.2 % of label grasps, so predicted views are
     nearly always empty and the grasp heads see almost only "no grasp" targets."""
+    view_loss: str = "regression"
+    """How the view head is taught: ``regression`` (the papers: smooth L1 of all 300 view scores towards the
+    min-max-normalised label view graspness, weight 100) or ``softmax`` (cross-entropy of the softmax over
+    the 300 views against the label view graspness normalised to sum 1, on seeds that have a labelled view;
+    weight 1). Inference takes the argmax either way. With labels as sparse as ours (a fifth to a half of
+    the seeds have any labelled view), the regression is minimised by the views' mean target and its
+    argmax is one constant view for every seed (``seed_views_distinct`` 1 in every GSNet overfit run);
+    cross-entropy trains the argmax itself."""
     lattice_masks: bool = False
     """Mask each seed's grasp targets as the network will express them: its camera template view and
     15-degree bin, centred on the seed, tested against the scene with the dataset's ExecutionModel
@@ -115,6 +123,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "num_points", "num_seeds"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"TrainConfig.{name} must be >= 1")
+        if self.view_loss not in ("regression", "softmax"):
+            raise ConfigError(f"--view-loss must be regression or softmax, got {self.view_loss!r}")
         if self.view_sampling not in ("predicted", "label"):
             raise ConfigError(f"--view-sampling must be predicted or label, got {self.view_sampling!r}")
         if self.steps is not None and int(self.steps) < 1:
@@ -394,7 +404,17 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
             labels = _seed_labels(sample, seed_np, view_idx.cpu().numpy())
     if config.lattice_masks:
         labels = lattice_collision(sample, seed_np, view_idx.cpu().numpy(), labels)
-    losses["view"] = F.smooth_l1_loss(view_score[0].T, torch.from_numpy(labels["view"]).to(dev))
+    label_view = torch.from_numpy(labels["view"]).to(dev)
+    if config.view_loss == "softmax":
+        taught = (label_view.max(dim=1).values > 0) & torch.from_numpy(labels["valid"]).to(dev)
+        if taught.any():
+            target = label_view[taught] / label_view[taught].sum(dim=1, keepdim=True)
+            losses["view"] = -(target * F.log_softmax(view_score[0].T[taught], dim=1)).sum(dim=1).mean()
+        else:
+            losses["view"] = view_score.sum() * 0
+    else:
+        losses["view"] = F.smooth_l1_loss(view_score[0].T, label_view)
+    view_weight = 100 if config.view_loss == "regression" else 1
     template = model.template_views.to(dev)
     vp_rot = viewpoint_to_matrix(-template[view_idx], torch.zeros(len(view_idx), device=dev))
     head = model._grasp_features(seed_xyz, seed_feat + res[0], vp_rot)
@@ -415,7 +435,7 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
             losses["score"] = F.smooth_l1_loss(pred_s, score)
         wm = score > 0
         losses["width"] = F.smooth_l1_loss(pred_w[wm], width[wm] * 10) if wm.any() else pred_w.sum() * 0
-        weights = {"objectness": 1, "graspness": 10, "view": 100, "score": 15, "width": 10}
+        weights = {"objectness": 1, "graspness": 10, "view": view_weight, "score": 15, "width": 10}
     else:
         angle = torch.from_numpy(labels["eco_angle"].astype(np.int64)).to(dev)
         depth = torch.from_numpy(labels["eco_depth"].astype(np.int64)).to(dev)
@@ -435,7 +455,7 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
             losses["width"] = F.smooth_l1_loss(head["width"][0][wm], w[wm] * 10) if wm.any() else zero
         else:
             losses.update(angle=zero, depth=zero, score=zero, width=zero)
-        weights = {"objectness": 1, "graspness": 10, "view": 100, "angle": 1, "depth": 1, "score": 1, "width": 10}
+        weights = {"objectness": 1, "graspness": 10, "view": view_weight, "angle": 1, "depth": 1, "score": 1, "width": 10}
     total = sum(weights[k] * v for k, v in losses.items())
     parts = {k: float(v.detach()) for k, v in losses.items()}
     parts["labelled_seeds"] = float(valid.float().mean())
