@@ -61,7 +61,11 @@ from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 # approach views (benchmarks/label_diagnostics.py), so a head with fewer than half of the least of those
 # has lost the view. Widths and scores of a working head vary with the object: over all its grasps, the
 # first overfit GSNet (results/overfit_gsnet/) gave 22.6 distinct 1 mm widths per view.
-COLLAPSE_THRESHOLDS = {"top50_views": 6.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0}
+# A view head must also pick more than a handful of views over a view's seeds: every GSNet overfit run whose
+# heads failed in the closed loop gave 1-3 (seed_views_distinct), and the 50 grasps of label replay alone
+# span 11-19, so the same floor as top50_views applies.
+COLLAPSE_THRESHOLDS = {"top50_views": 6.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0,
+                       "seed_views_distinct": 6.0}
 
 
 def collapse_failures(score) -> list[str]:
