@@ -57,7 +57,7 @@ _REQUIRED_FIELDS = (
     "name", "urdf", "visual_mesh", "mass_kg", "lateral_friction", "spinning_friction", "rgba",
     "dimensions_m", "graspable_width_m", "size_class", "description",
 )
-_OPTIONAL_FIELDS = ("collision_mesh",)
+_OPTIONAL_FIELDS = ("collision_mesh", "parts")
 _TOP_LEVEL_FIELDS = ("name", "version", "objects")
 
 
@@ -89,6 +89,9 @@ class ObjectSpec:
     """``small`` / ``medium`` / ``large``: the class of ``graspable_width_m``."""
     description: str
     """One line: the real object it models and where its dimensions come from."""
+    parts: tuple[str, ...] = ()
+    """Part name of each convex piece (``o`` group) of ``collision_mesh``, in file order ("cap", "tube");
+    empty: the object has no named parts (the whole object is one part)."""
 
 
 @dataclass(frozen=True)
@@ -297,11 +300,13 @@ def _parse_object(entry: Any, index: int, root: Path, where: Path) -> ObjectSpec
     visual = path("visual_mesh")
     urdf = path("urdf")
     _check_urdf(urdf, f"{where}: {label}")
+    collision = path("collision_mesh") if "collision_mesh" in entry else visual
+    parts = _parts(entry, collision, f"{where}: {label}") if "parts" in entry else ()
     return ObjectSpec(
         name=name,
         urdf=urdf,
         visual_mesh=visual,
-        collision_mesh=path("collision_mesh") if "collision_mesh" in entry else visual,
+        collision_mesh=collision,
         mass_kg=mass,
         lateral_friction=lateral,
         spinning_friction=spinning,
@@ -310,7 +315,21 @@ def _parse_object(entry: Any, index: int, root: Path, where: Path) -> ObjectSpec
         graspable_width_m=width,
         size_class=size_class,
         description=text("description"),
+        parts=parts,
     )
+
+
+def _parts(entry: dict, collision: Path, label: str) -> tuple[str, ...]:
+    """The ``parts`` field: one non-empty name per ``o`` group of the collision mesh, in file order."""
+    value = entry["parts"]
+    if not isinstance(value, list) or not value or any(not isinstance(p, str) or not p.strip() for p in value):
+        raise ObjectSetError(f"{label} field 'parts' must be a non-empty list of part names, got {value!r}")
+    with open(collision, encoding="utf-8") as f:
+        groups = sum(1 for line in f if line.startswith("o "))
+    if groups != len(value):
+        raise ObjectSetError(f"{label} names {len(value)} parts but its collision mesh {collision.name} has "
+                             f"{groups} convex pieces ('o' groups); give one part name per piece, in file order")
+    return tuple(value)
 
 
 def _check_urdf(urdf: Path, label: str) -> None:
