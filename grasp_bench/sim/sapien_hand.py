@@ -16,8 +16,12 @@ from grasp_bench.sim.sapien_world import SapienWorld, to_pose
 HAND_STIFFNESS_N_PER_M = 1e5
 """Linear stiffness of the carrying drive: 3 mm of give at the 300 N cap (PyBullet's constraint is rigid
 up to its cap, ``pybullet_hand.HAND_CONSTRAINT_FORCE_N``, which this drive shares)."""
-HAND_DAMPING_N_S_PER_M = 500.0
-"""Linear damping of the carrying drive (about critical for the 0.71 kg hand)."""
+HAND_DAMPING_N_S_PER_M = 1800.0
+"""Linear damping of the carrying drive (overdamped): the hand follows a line at 0.25 m/s 4.2 mm behind
+its target, as PyBullet's constraint does (its error reduction 0.2 per step leaves v dt 0.8 / 0.2 =
+4.17 mm, measured on both). At 500 (critical) the SAPIEN hand ran 3.4 mm ahead of PyBullet's, and the
+executor, which watches for collisions only until the line's end, then saw fingertip contacts that
+PyBullet's hand made 0.1 s later, unwatched: 9 of 90 floating grasps differed by that alone."""
 HAND_ANGULAR_STIFFNESS_NM_PER_RAD = 1e3
 """Angular stiffness of the carrying drive: 3 mrad under a 3 N m torque (30 N at a fingertip)."""
 HAND_ANGULAR_DAMPING_NMS_PER_RAD = 2.0

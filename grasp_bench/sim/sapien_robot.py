@@ -15,9 +15,10 @@ ARM_STIFFNESS_NM_PER_RAD = 1e5
 """Arm joint drive stiffness. PhysX drives are implicit, so a stiff drive is stable at 240 Hz; with the
 URDF efforts (87 / 12 N m) as force limits it stands in for PyBullet's position motor, a velocity
 constraint that removes 30 % of the position error per step (``pybullet_robot.ARM_POSITION_GAIN``)."""
-ARM_DAMPING_NMS_PER_RAD = 1.4e3
-"""Arm joint drive damping: a target moving at constant speed is tracked 14 ms behind (damping /
-stiffness), PyBullet's lag at position gain 0.3 and velocity gain 1 at 240 Hz (dt / 0.3)."""
+ARM_DAMPING_NMS_PER_RAD = 1.15e3
+"""Arm joint drive damping, set so the TCP follows an approach line as PyBullet's arm does (position
+gain 0.3 at 240 Hz: each step removes 30 % of the error): within 0.05 mm of it all along the approach
+of parity trial 80 (measured; at 1.4e3, the continuous-time estimate dt / 0.3, it trailed by 0.6 mm)."""
 
 
 class SapienRobot(SapienFrankaHand):
