@@ -4,6 +4,7 @@
     python benchmarks/backend_parity.py run      # both backends, both executor modes -> results/backend_parity/outcomes-*.jsonl
     python benchmarks/backend_parity.py report   # agreement, confusion tables -> results/backend_parity.json
     python benchmarks/backend_parity.py widths   # where the pads stop on lone objects -> .../finger_widths.json
+    python benchmarks/backend_parity.py pregrasp # the pre-grasp test with a pad inside an object -> .../pregrasp_check.json
 
 ``make`` lays out the delicate suite's scenes 0-4 under seeds 0..S-1 (settled once, by PyBullet, as
 ``grasp-bench evaluate`` would; their object poses are stored exactly), renders the first frame of each
@@ -116,27 +117,34 @@ def make(seeds: int, per_policy: int, per_object: int) -> None:
 
 
 # -- run -------------------------------------------------------------------------------------------
-def execute(trial: dict, state: dict, backend: str, mode: str, description=None, kinematics=None) -> dict:
-    """One scripted grasp in a fresh world of ``backend``: the outcome row (JSON-able)."""
+def attempt_world(state: dict, backend: str, mode: str, description, kinematics):
+    """A fresh world of ``backend`` holding a stored state, with the robot of ``mode`` and its executor:
+    (world, executor). The caller closes the world."""
     from grasp_bench.config import BenchConfig, resolve
-    from grasp_bench.grasp import GraspSet
-    from grasp_bench.robot.description import load_fr3
     from grasp_bench.robot.executor import GraspExecutor
-    from grasp_bench.robot.kinematics import FR3Kinematics
     from grasp_bench.scene.object_set import load_object_set
     from grasp_bench.sim.backend import make_robot, make_world
 
     config = resolve(BenchConfig(), backend=backend, executor_mode=mode)
+    object_set = load_object_set("delicate")
+    world = make_world(config.physics)
+    for obj in state["objects"]:
+        world.add_object(obj["index"], object_set.get(obj["name"]), np.asarray(obj["T_world_object"]))
+    robot = make_robot(world, description, mode)
+    return world, GraspExecutor(world, robot, config.executor, kinematics if mode == "arm" else None)
+
+
+def execute(trial: dict, state: dict, backend: str, mode: str, description=None, kinematics=None) -> dict:
+    """One scripted grasp in a fresh world of ``backend``: the outcome row (JSON-able)."""
+    from grasp_bench.grasp import GraspSet
+    from grasp_bench.robot.description import load_fr3
+    from grasp_bench.robot.kinematics import FR3Kinematics
+
     description = description or load_fr3()
     if mode == "arm" and kinematics is None:
         kinematics = FR3Kinematics(description)
-    object_set = load_object_set("delicate")
-    world = make_world(config.physics)
+    world, executor = attempt_world(state, backend, mode, description, kinematics)
     try:
-        for obj in state["objects"]:
-            world.add_object(obj["index"], object_set.get(obj["name"]), np.asarray(obj["T_world_object"]))
-        robot = make_robot(world, description, mode)
-        executor = GraspExecutor(world, robot, config.executor, kinematics if mode == "arm" else None)
         t0 = time.perf_counter()
         result = executor.execute(GraspSet(np.asarray([trial["grasp"]])), np.asarray(state["T_world_camera"]), seed=0)
         seconds = time.perf_counter() - t0
@@ -177,7 +185,22 @@ def run(backend: str, mode: str, limit: int | None) -> None:
 
 
 # -- physical tests --------------------------------------------------------------------------------
-WIDTH_OBJECTS = ("pen", "lip_balm", "die", "bottle_cap", "key", "eraser", "aa_battery", "glue_stick")
+WIDTH_OBJECTS = ("pen", "lip_balm", "die", "bottle_cap", "eraser", "aa_battery", "glue_stick")
+
+
+def _lone_object(spec, backend: str, description):
+    """A fresh world of ``backend`` with ``spec`` settled alone at (0.5, 0) and a floating hand with its
+    executor: (world, executor). The caller closes the world."""
+    from grasp_bench.robot.executor import ExecutorConfig, GraspExecutor
+    from grasp_bench.sim.backend import make_robot, make_world
+    from grasp_bench.sim.config import PhysicsConfig
+
+    world = make_world(PhysicsConfig(backend=backend))
+    T = np.eye(4)
+    T[:3, 3] = (0.5, 0.0, 0.5 * spec.dimensions_m[2] + 0.002)
+    world.add_object(0, spec, T)
+    world.settle()
+    return world, GraspExecutor(world, make_robot(world, description, "floating"), ExecutorConfig(mode="floating"))
 
 
 def widths() -> dict:
@@ -185,10 +208,7 @@ def widths() -> dict:
     outcome and the opening the pads stop at, beside the object's width plus the two 1 mm hull margins
     both engines give it. Which engine lets the pads sink into the object shows here."""
     from grasp_bench.robot.description import load_fr3
-    from grasp_bench.robot.executor import ExecutorConfig, GraspExecutor
     from grasp_bench.scene.object_set import load_object_set
-    from grasp_bench.sim.backend import make_robot, make_world
-    from grasp_bench.sim.config import PhysicsConfig
 
     sys.path.insert(0, str(ROOT / "tests"))
     from helpers import top_down_grasp_world
@@ -197,17 +217,11 @@ def widths() -> dict:
     out = {}
     for name in WIDTH_OBJECTS:
         spec = object_set.get(name)
-        row = {"mass_kg": spec.mass_kg, "graspable_width_m": spec.graspable_width_m,
-               "contact_width_m": round(spec.graspable_width_m + 0.002, 6)}
+        # The grasp closes across the shorter horizontal body axis (tests/helpers.top_down_grasp_world).
+        row = {"mass_kg": spec.mass_kg, "contact_width_m": round(min(spec.dimensions_m[:2]) + 0.002, 6)}
         for backend in BACKENDS:
-            world = make_world(PhysicsConfig(backend=backend))
+            world, executor = _lone_object(spec, backend, description)
             try:
-                T = np.eye(4)
-                T[:3, 3] = (0.5, 0.0, 0.5 * spec.dimensions_m[2] + 0.002)
-                world.add_object(0, spec, T)
-                world.settle()
-                executor = GraspExecutor(world, make_robot(world, description, "floating"),
-                                         ExecutorConfig(mode="floating"))
                 T = world.object_pose(0)
                 grasp = top_down_grasp_world(T, spec.dimensions_m, spec.graspable_width_m,
                                              T[2, 3] + 0.5 * spec.dimensions_m[2], depth_m=0.02)
@@ -219,6 +233,34 @@ def widths() -> dict:
         out[name] = row
         print(name, row, file=sys.stderr, flush=True)
     (OUT / "finger_widths.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return out
+
+
+def pregrasp_check() -> dict:
+    """The executor's pre-grasp test on both engines with the hand placed into an object (a closed pad 5 mm
+    into the earbud case's lid): does ``update_contacts`` + ``_robot_in_contact(force_limit=0.0)`` see it?"""
+    from grasp_bench.robot.description import load_fr3
+    from grasp_bench.scene.object_set import load_object_set
+
+    spec, description = load_object_set("delicate").get("earbud_case"), load_fr3()
+    out = {}
+    for backend in BACKENDS:
+        world, executor = _lone_object(spec, backend, description)
+        robot = executor.robot
+        try:
+            T_tcp = np.eye(4)
+            T_tcp[:3, :3] = np.diag([1.0, -1.0, -1.0])
+            T_tcp[:3, 3] = (0.5, 0.0, world.object_aabb(0)[1][2] + 0.0045)  # pad tips 9.5 mm below the TCP
+            robot.teleport_tcp(T_tcp)
+            robot.reset_fingers(0.01)
+            world.update_contacts()
+            forces = [f for _, f in robot.contacts_with_object(0)]
+            out[backend] = {"contact_points": len(forces), "max_normal_force_n": round(max(forces, default=0.0), 3),
+                            "pregrasp_collision": bool(executor._robot_in_contact(force_limit=0.0))}
+        finally:
+            world.close()
+    (OUT / "pregrasp_check.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    print(json.dumps(out), file=sys.stderr)
     return out
 
 
@@ -274,7 +316,9 @@ def report() -> None:
         lines += [f"### `{mode}` mode: {len(paired)} grasps", "",
                   f"Success agreement **{100 * m['success_agreement']:.1f} %** ({agree}/{len(paired)}); "
                   f"same outcome {100 * m['outcome_agreement']:.1f} % ({same}/{len(paired)}). Successes: "
-                  f"PyBullet {m['success_pybullet']}, SAPIEN {m['success_sapien']}.", "",
+                  f"PyBullet {m['success_pybullet']}, SAPIEN {m['success_sapien']}. By policy: "
+                  + "; ".join(f"{p} {100 * v['agreement']:.1f} % of {v['n']} (successes {v['success_pybullet']} "
+                              f"vs {v['success_sapien']})" for p, v in per_policy.items()) + ".", "",
                   "Rows PyBullet, columns SAPIEN:", "",
                   "| PyBullet \\ SAPIEN | " + " | ".join(outcomes) + " |", "|---|" + "---|" * len(outcomes)]
         for x in outcomes:
@@ -282,8 +326,21 @@ def report() -> None:
         lines += ["", "Success disagreements by target object (PyBullet outcome / SAPIEN outcome):", ""]
         lines += [f"- {n}: {x} / {y}: {c}" for (n, x, y), c in by_object.most_common()] or ["- none"]
         lines.append("")
+    for name, title in (("finger_widths.json", "Physical test: where the pads stop (`widths`)"),
+                        ("pregrasp_check.json", "Physical test: a hand placed into an object (`pregrasp`)")):
+        if (OUT / name).exists():
+            lines += [f"### {title}", "", "```json", (OUT / name).read_text(encoding="utf-8").strip(), "```", ""]
     (OUT.parent / "backend_parity.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n",
                                                     encoding="utf-8")
+    header = [
+        "# Backend parity: PyBullet vs SAPIEN on the same scripted grasps", "",
+        f"{len(trials)} grasps (oracle and antipodal, at most 5 per policy and 2 per object on each state) on "
+        f"{len(states)} PyBullet-settled states (delicate scenes 0-4, seeds 0-{data['seeds'] - 1}), each executed "
+        "alone from the stored state in a fresh world of each engine, in both executor modes. Regenerate with "
+        "`python benchmarks/backend_parity.py make && ... run --backend B --mode M` (4 cells) `&& ... widths && "
+        "... pregrasp && ... report`. What the disagreements are, and which engine is wrong where: "
+        "[docs/backends.md](../docs/backends.md#parity-do-the-engines-agree).", ""]
+    (OUT.parent / "backend_parity.md").write_text("\n".join(header + lines) + "\n", encoding="utf-8")
     print("\n".join(lines))
 
 
@@ -300,6 +357,7 @@ def main() -> None:
     r.add_argument("--limit", type=int, default=None, help="run at most this many new trials")
     sub.add_parser("report")
     sub.add_parser("widths", help="the physical test: where the pads stop on lone objects, both engines")
+    sub.add_parser("pregrasp", help="does the executor's pre-grasp test see a hand placed into an object?")
     args = parser.parse_args()
     import torch
 
@@ -310,6 +368,8 @@ def main() -> None:
         run(args.backend, args.mode, args.limit)
     elif args.command == "widths":
         widths()
+    elif args.command == "pregrasp":
+        pregrasp_check()
     else:
         report()
 

@@ -25,24 +25,19 @@ import numpy as np
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from backend_parity import attempt_world  # noqa: E402  (the parity study's world from a stored state)
+
 TRIALS = REPO / "results" / "backend_parity" / "trials.json"
 BACKENDS = ("pybullet", "sapien")
 
 
-def one_attempt(trial: dict, state: dict, backend: str, mode: str, description, kinematics, object_set) -> dict:
-    from grasp_bench.config import BenchConfig, resolve
+def one_attempt(trial: dict, state: dict, backend: str, mode: str, description, kinematics) -> dict:
     from grasp_bench.grasp import GraspSet
-    from grasp_bench.robot.executor import GraspExecutor
-    from grasp_bench.sim.backend import make_robot, make_world
 
-    config = resolve(BenchConfig(), backend=backend, executor_mode=mode)
     t0 = time.perf_counter()
-    world = make_world(config.physics)
+    world, executor = attempt_world(state, backend, mode, description, kinematics)
     try:
-        for obj in state["objects"]:
-            world.add_object(obj["index"], object_set.get(obj["name"]), np.asarray(obj["T_world_object"]))
-        robot = make_robot(world, description, mode)
-        executor = GraspExecutor(world, robot, config.executor, kinematics if mode == "arm" else None)
         t1 = time.perf_counter()
         result = executor.execute(GraspSet(np.asarray([trial["grasp"]])), np.asarray(state["T_world_camera"]))
         for index in result.removed:
@@ -60,28 +55,26 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_backends.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    load_start = os.getloadavg()[0]
     from grasp_bench.protocol.provenance import versions
     from grasp_bench.robot.description import load_fr3
     from grasp_bench.robot.kinematics import FR3Kinematics
-    from grasp_bench.scene.object_set import load_object_set
-
     data = json.loads(TRIALS.read_text(encoding="utf-8"))
     states = {s["state"]: s for s in data["states"]}
     trials = data["trials"][: args.trials]
     description = load_fr3()
     kinematics = FR3Kinematics(description)
-    object_set = load_object_set("delicate")
     rows = {mode: {b: [] for b in BACKENDS} for mode in ("arm", "floating")}
     for mode in rows:
         for backend in BACKENDS:  # warm-up: imports, URDF caches, the first IK solve
-            one_attempt(trials[0], states[trials[0]["state"]], backend, mode, description, kinematics, object_set)
+            one_attempt(trials[0], states[trials[0]["state"]], backend, mode, description, kinematics)
         for k, trial in enumerate(trials):
             order = BACKENDS if k % 2 == 0 else BACKENDS[::-1]
             for backend in order:
                 rows[mode][backend].append(one_attempt(trial, states[trial["state"]], backend, mode, description,
-                                                       kinematics, object_set))
+                                                       kinematics))
         print(f"{mode}: done", file=sys.stderr, flush=True)
-    summary = {"trials": len(trials), "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
+    summary = {"trials": len(trials), "load_average_1min": load_start, "cpus": os.cpu_count(),
                "versions": {k: v for k, v in versions().items() if k in ("pybullet", "sapien", "git_commit")},
                "modes": {}}
     for mode, by_backend in rows.items():
