@@ -28,6 +28,16 @@ class Outcome(str, enum.Enum):
     """The object was lifted but left the fingers during the hold."""
     DOUBLE = "two_objects_lifted"
     """More than one object came off the table."""
+    WRONG_OBJECT = "wrong_object"
+    """Grounded grasping: an object other than the prompt's was lifted and held."""
+    WRONG_PART = "wrong_part"
+    """Part grounding: the named object was lifted and held, but not both fingers touched the named part."""
+    GROUNDING_FAILED = "grounding_failed"
+    """The grounder found no mask for the prompt, raised, returned an unusable mask or the mask of
+    something else; the trial is excluded from the success rate and counted (the FineGrasp protocol)."""
+    NO_GRASP_IN_MASK = "no_grasp_in_mask"
+    """Grounded grasping: none of the policy's grasps fell inside the prompt's mask (and the fallback
+    executes nothing); a failed trial."""
 
     @property
     def is_success(self) -> bool:

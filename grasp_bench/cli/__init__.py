@@ -138,9 +138,13 @@ def cmd_evaluate(args) -> int:
     bench = config_from_args(args)  # settings are checked before a policy loads its weights
     # built in a worker process by run_suite, which can then stop a plan() past --plan-timeout
     policy = _QuietPolicySpec(PolicySpec(args.policy, options, str(checkpoint) if checkpoint else None))
+    grounding = None
+    if args.grounder is not None or args.grounder_arg or args.mask_fallback is not None:
+        grounding = {"grounder": args.grounder or "oracle", "grounder_options": _policy_args(args.grounder_arg),
+                     "fallback": args.mask_fallback or "none"}
     config = RunConfig(
         policy=args.policy, seeds=args.seeds, scenes=tuple(args.scenes) if args.scenes is not None else None,
-        policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench,
+        policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench, grounding=grounding,
     )
     total, _ = _planned_episodes(config, Path(args.out), args.resume)
     recording = {}
@@ -293,6 +297,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", help="weights of a neural policy (.tar or .safetensors)")
     p.add_argument("--scenes", type=int, nargs="+", help="scene indices (default: all)")
     p.add_argument("--seeds", nargs="+", default=["0"], help="e.g. 0 1 2, 0,1,2 or 0-4 (default: 0)")
+    p.add_argument("--grounder", metavar="NAME", help="grounding suites: a registered grounder (oracle, noisy, "
+                                                      "plug-ins; docs/grounding.md; default oracle)")
+    p.add_argument("--grounder-arg", action="append", default=[], metavar="KEY=VALUE",
+                   help="an option of the grounder, e.g. miss_rate=0.2 (repeatable)")
+    p.add_argument("--mask-fallback", choices=("none", "unfiltered"),
+                   help="grounding suites: what runs when no grasp is in the mask (default none: the trial fails)")
     add_config_arguments(p)
     add_run_arguments(p)
     p.add_argument("--out", required=True)

@@ -19,6 +19,9 @@ ENV_IDS = ("ClutterClear-Delicate-v0", "ClutterClear-Pile-v0")
 MAX_EPISODE_STEPS = {"ClutterClear-Delicate-v0": 14, "ClutterClear-Pile-v0": 74}
 """The registered TimeLimit of each id: ``default_attempt_cap(6)`` and ``default_attempt_cap(36)``."""
 
+GROUNDED_ENV_IDS = ("GroundedGrasp-Object-v0", "GroundedGrasp-Part-v0")
+"""The semantic-grasping trials (``envs.grounded``): one grasp per episode, so a TimeLimit of 1."""
+
 _GUARD = WrapperSpec("ResetFailureGuard", "grasp_bench.envs.reset_guard:ResetFailureGuard", {})
 
 
@@ -29,3 +32,7 @@ def register_envs() -> None:
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry, kwargs={"suite": suite},
                          max_episode_steps=MAX_EPISODE_STEPS[env_id], additional_wrappers=(_GUARD,))
+    for env_id, suite in zip(GROUNDED_ENV_IDS, ("object-grounding", "part-grounding"), strict=True):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="grasp_bench.envs.grounded:GroundedGraspEnv", kwargs={"suite": suite},
+                         max_episode_steps=1, additional_wrappers=(_GUARD,))

@@ -24,6 +24,8 @@ class EndReason(str, enum.Enum):
     """``MAX_CONSECUTIVE_FAILURES`` attempts in a row failed (``truncated``)."""
     ATTEMPT_CAP = "attempt_cap"
     """The attempt cap was reached (``truncated``)."""
+    TRIAL_DONE = "trial_done"
+    """A grounded trial's one grasp for its prompt was made (``terminated``; ``envs.grounded``)."""
 
 
 def _no_classes() -> dict[str, int]:

@@ -140,6 +140,10 @@ def compute_metrics(rows: list[dict]) -> dict:
     outcomes: dict[str, int] = defaultdict(int)
     for a in attempts:
         outcomes[a["outcome"]] += 1
+    if any("prompt" in e for e in episodes):  # a grounding suite: its own table (grounding.tables)
+        from grasp_bench.grounding.tables import grounding_metrics
+
+        out["grounding"] = grounding_metrics(episodes)
     return {
         **out,
         "outcomes": dict(sorted(outcomes.items())),

@@ -53,6 +53,9 @@ class RunConfig:
     checkpoint: str | None = None
     bench: BenchConfig = field(default_factory=BenchConfig)
     """Every setting of the episode: scene, sensor, executor, physics, protocol."""
+    grounding: dict | None = None
+    """Grounding suites only: ``{"grounder": name, "grounder_options": {...}, "fallback": "none"}`` (the
+    ``GroundedGraspEnv`` keywords); None: the env's defaults (the oracle grounder, no fallback)."""
 
     @property
     def suite(self) -> str:
@@ -63,7 +66,7 @@ class RunConfig:
         return {"policy": self.policy, "seeds": list(self.seeds),
                 "scenes": None if self.scenes is None else list(self.scenes),
                 "policy_options": dict(self.policy_options), "checkpoint": self.checkpoint,
-                "bench": self.bench.to_dict()}
+                "bench": self.bench.to_dict(), **({"grounding": dict(self.grounding)} if self.grounding else {})}
 
 
 def _write_atomically(path: Path, text: str) -> None:
@@ -171,11 +174,19 @@ def make_env(config: RunConfig, privileged: bool = False, render_mode: str | Non
     ``render_mode``: the env's, for recordings)."""
     import gymnasium as gym
 
+    from grasp_bench.scene.grounding_suites import GROUNDED_SUITES, grounding_kind
+
     env_id = "ClutterClear-Pile-v0" if config.suite == "pile" else "ClutterClear-Delicate-v0"
+    extra = {}
+    if config.suite in GROUNDED_SUITES:  # one grounded grasp per episode (envs.grounded)
+        env_id = f"GroundedGrasp-{grounding_kind(config.suite).capitalize()}-v0"
+        extra = dict(config.grounding or {})
+    elif config.grounding:
+        raise ConfigError(f"grounding settings apply to the grounding suites only, not to {config.suite!r}")
     # The env applies the attempt cap itself (protocol.max_attempts); the spec's TimeLimit, meant for
     # plain Gym loops, must not cut a run whose configured cap is above it.
     return gym.make(env_id, config=config.bench.to_dict(), privileged=privileged, max_episode_steps=-1,
-                    render_mode=render_mode)
+                    render_mode=render_mode, **extra)
 
 
 def _check_out_dir(out_dir: Path) -> None:
@@ -226,7 +237,8 @@ def _run_differences(recorded: dict, record: dict) -> list[str]:
              ("checkpoint sha256", recorded.get("checkpoint_sha256"), record["checkpoint_sha256"]),
              ("object set sha256", (recorded.get("object_set") or {}).get("content_hash"),
               record["object_set"]["content_hash"]),
-             ("seeds", then.get("seeds"), now["seeds"]), ("scenes", then.get("scenes"), now["scenes"])]
+             ("seeds", then.get("seeds"), now["seeds"]), ("scenes", then.get("scenes"), now["scenes"]),
+             ("grounding", then.get("grounding"), now.get("grounding"))]
     settings_then, settings_now = recorded_settings(then), recorded_settings(now)
     pairs += [(key, settings_then.get(key), value) for key, value in settings_now.items()]
     return [f"{name} was {old!r}, now {new!r}" for name, old, new in pairs if old != new]
@@ -384,7 +396,8 @@ def run_episode(env, policy, config: RunConfig, scene: int, seed: int, recorder=
         obs, _, terminated, truncated, info = env.step(action)
         timing = {"plan_s": round(t1 - t0, 4), "step_s": round(time.perf_counter() - t1, 4)}
         done = terminated or truncated
-        row = {"kind": "attempt", **head, "attempt": info["attempts"] - 1, **info["attempt"],
+        # A grounded trial names its attempt (a grounding failure adds none to ``attempts``).
+        row = {"kind": "attempt", **head, "attempt": info.get("attempt_index", info["attempts"] - 1), **info["attempt"],
                "size_class": info["size_class"], "objects_remaining": info["objects_remaining"], "timing": timing}
         if recorder is not None:
             recorder.after_step(row)
@@ -397,6 +410,7 @@ def run_episode(env, policy, config: RunConfig, scene: int, seed: int, recorder=
         "objects_remaining": info["objects_remaining"], "attempts": info["attempts"], "successes": info["successes"],
         "cleared": info["objects_remaining"] == 0, "end_reason": info["end_reason"],
         "size_classes_present": info["size_classes_present"], "size_classes_removed": info["size_classes_removed"],
+        **({"prompt": info["prompt"], "grounding_failed": info["grounding_failed"]} if "prompt" in info else {}),
     }
 
 

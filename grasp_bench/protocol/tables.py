@@ -7,7 +7,12 @@ from grasp_bench.protocol.metrics import TABLE_METRICS
 
 
 def results_table(columns: list[tuple[str, dict]]) -> str:
-    """A Markdown table from (column label, metrics dict of ``compute_metrics``) pairs."""
+    """A Markdown table from (column label, metrics dict of ``compute_metrics``) pairs; runs of a
+    grounding suite get that suite's layout (``grounding.tables``)."""
+    if columns and all("grounding" in m for _, m in columns):
+        from grasp_bench.grounding.tables import grounding_table
+
+        return grounding_table(columns)
     labels = [label for label, _ in columns]
     scenes = sorted({s for _, m in columns for s in m["per_scene"]})
     lines = ["| scene | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]

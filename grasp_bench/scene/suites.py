@@ -57,7 +57,35 @@ DELICATE = Suite(
     description="5 scenes x 6 small delicate objects (the FineGrasp real-robot delicate-clutter protocol)",
 )
 
-SUITES: dict[str, Suite] = {DELICATE.name: DELICATE}
+# The semantic-grasping suites (FineGrasp Tables IV and V; prompts in scene.grounding_suites). Object
+# grounding: the paper's scene sizes (8, 9, 12, 11, 10 objects), the named target first, the clutter from
+# the delicate objects (copied into the semantic set) and the other targets.
+OBJECT_GROUNDING = Suite(
+    name="object-grounding",
+    object_set="semantic",
+    scenes=(
+        ("orange_duck", "pen", "key", "eraser", "bottle_cap", "die", "usb_stick", "hair_clip"),
+        ("green_box", "aa_battery", "marker", "teaspoon", "glue_stick", "earbud_case", "key", "die", "lip_balm"),
+        ("globe", "pen", "scissors", "bottle_cap", "usb_stick", "eraser", "aa_battery", "hair_clip", "die",
+         "toothbrush", "small_screwdriver", "glue_stick"),
+        ("lip_balm", "marker", "pen", "key", "aa_battery", "eraser", "glue_stick", "bottle_cap", "usb_stick", "die",
+         "earbud_case"),
+        ("metal_workpiece", "scissors", "teaspoon", "key", "aa_battery", "marker", "hair_clip", "eraser", "die",
+         "bottle_cap"),
+    ),
+    base_seeds=(61, 67, 71, 73, 79),
+    description="5 scenes of 8-12 objects, one named target each (FineGrasp object-grounding grasp)",
+)
+# Part grounding: each part object alone, dropped from a random orientation (a new one per seed).
+PART_GROUNDING = Suite(
+    name="part-grounding",
+    object_set="semantic",
+    scenes=(("hand_cream_tube",), ("cup",), ("toy_crane",), ("tiger_figurine",), ("pliers",)),
+    base_seeds=(83, 89, 97, 101, 103),
+    description="5 objects with named parts, random orientations (FineGrasp part-grounding grasp)",
+)
+
+SUITES: dict[str, Suite] = {s.name: s for s in (DELICATE, OBJECT_GROUNDING, PART_GROUNDING)}
 
 
 def get_suite(name: str) -> Suite:

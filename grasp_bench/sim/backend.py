@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from grasp_bench.scene.object_set import ObjectSpec
     from grasp_bench.sensors.raycast import MeshInstance
 
-__all__ = ["Arm", "FloatingHand", "Robot", "World", "make_robot", "make_world", "populate"]
+__all__ = ["Arm", "FloatingHand", "Robot", "World", "contact_pieces", "make_robot", "make_world", "populate"]
 
 
 class World(Protocol):
@@ -128,6 +128,20 @@ class FloatingHand(Robot, Protocol):
 
     def home(self) -> None:
         """Teleport the hand back to its home pose above the table."""
+
+
+def contact_pieces(robot: Robot, index: int) -> list[tuple[object, float, int]]:
+    """(robot link id, normal force N, convex piece index) of every contact point between the robot and
+    scene object ``index``: the optional ``Robot.contact_pieces_with_object`` (the piece is the ``o``
+    group of the object's collision mesh the point lies on; ``scene.pieces``), which part judging needs.
+    A backend without it raises ConfigError naming the one that has it."""
+    method = getattr(robot, "contact_pieces_with_object", None)
+    if method is None:
+        from grasp_bench.errors import ConfigError
+
+        raise ConfigError(f"{type(robot).__name__} does not report which convex piece a contact touches, which "
+                          "judging a part grasp needs; run the grounding suites with physics.backend=pybullet")
+    return method(index)
 
 
 def make_world(physics: PhysicsConfig | None = None) -> World:

@@ -116,3 +116,23 @@ class PyBulletFrankaHand:
     def contacts_with_object(self, index: int) -> list[tuple[int, float]]:
         """``contacts_with`` scene object ``index``."""
         return self.contacts_with(self.world.object_body(index))
+
+    def contact_pieces_with_object(self, index: int) -> list[tuple[int, float, int]]:
+        """(robot link id, normal force N, convex piece) of every contact point with scene object ``index``;
+        the piece is the index of the ``o`` group of its collision mesh that the point lies on
+        (``scene.pieces``: PyBullet reports no child-shape index for a compound, so it is found from
+        the contact point in the body frame)."""
+        from grasp_bench.scene.pieces import load_convex_pieces
+
+        spec = self.world.object_spec(index)
+        if not hasattr(self, "_pieces"):
+            self._pieces: dict = {}  # collision mesh path -> ConvexPieces, read once per object kind
+        if spec.collision_mesh not in self._pieces:
+            self._pieces[spec.collision_mesh] = load_convex_pieces(spec.collision_mesh)
+        points = self.world.client.getContactPoints(bodyA=self.body_id, bodyB=self.world.object_body(index))
+        if not points:
+            return []
+        T_body_world = np.linalg.inv(self.world.object_pose(index))
+        on_object = np.array([cp[6] for cp in points], float) @ T_body_world[:3, :3].T + T_body_world[:3, 3]
+        pieces = self._pieces[spec.collision_mesh].piece_of(on_object)
+        return [(cp[3], float(cp[9]), int(piece)) for cp, piece in zip(points, pieces)]
