@@ -60,7 +60,7 @@ removed before it (the env removes lifted objects; the same seed must give the s
 # -- friction --------------------------------------------------------------------------------------
 # PyBullet multiplies the two bodies' coefficients; PhysX averages them (SAPIEN 3.0 exposes no combine
 # mode). The PhysX coefficients are chosen so that the pairs a grasp depends on get PyBullet's: for the
-# set's commonest object coefficient, MU_REFERENCE (9 of 18 objects), a table of table_friction -
+# set's commonest object coefficient, MU_REFERENCE (10 of 18 objects), a table of table_friction -
 # MU_REFERENCE gives avg = table_friction x mu_object, and at the default table_friction (0.5) the table
 # gets 0 and every object exactly PyBullet's 0.5 x mu_object; pads of PAD_FRICTION_PHYSX give the pad-object
 # pair PyBullet's 1.0 x mu_object at MU_REFERENCE, and within 0.25 of it for the rest (docs/backends.md).
