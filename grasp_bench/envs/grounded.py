@@ -45,9 +45,10 @@ PART_FORCE_SHARE_MIN = 0.5
 _GROUNDER_KEY = 0x6_0D_E5  # "grounds": the grounder's stream of SeedSequence([reset seed, key])
 
 
-def grounder_seed(reset_seed: int) -> int:
-    """The seed a grounded episode gives its grounder: ``SeedSequence([reset_seed, 0x60DE5])``'s first word."""
-    return int(np.random.SeedSequence([int(reset_seed), _GROUNDER_KEY]).generate_state(1)[0])
+def grounder_seed(reset_seed: int, scene: int) -> int:
+    """The seed a grounded episode gives its grounder: ``SeedSequence([reset_seed, scene, 0x60DE5])``'s
+    first word (the scene too: a fixed suite's reset seed is the evaluation seed, the same in every scene)."""
+    return int(np.random.SeedSequence([int(reset_seed), int(scene), _GROUNDER_KEY]).generate_state(1)[0])
 
 
 class GroundedGraspEnv(ClutterClearEnv):
@@ -87,6 +88,7 @@ class GroundedGraspEnv(ClutterClearEnv):
         self._pieces: dict = {}  # collision mesh path -> ConvexPieces
         self._piece_segmentation: np.ndarray | None = None
         self._prompt = None
+        self._scene_index = 0
 
     # -- episode set-up ----------------------------------------------------------------------------
     def _scene_spec_for(self, seed: int, options: dict):
@@ -96,11 +98,12 @@ class GroundedGraspEnv(ClutterClearEnv):
         spec, seed_for_policy = super()._scene_spec_for(seed, options)
         scene = int(options.get("scene", suite_scene(seed, len(self._suite.scenes))))
         self._prompt = prompt_for(self.config.scene.suite, scene)
+        self._scene_index = scene
         return spec, seed_for_policy
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = super().reset(seed=seed, options=options)
-        self.grounder.reset(grounder_seed(self._episode_seed))
+        self.grounder.reset(grounder_seed(self._episode_seed, self._scene_index))
         return obs, {**info, "prompt": self._prompt.to_dict(), "grounder": self.grounder_name}
 
     def _capture(self) -> None:
