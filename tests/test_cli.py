@@ -163,7 +163,7 @@ def test_help_opens_with_what_the_tool_is_and_lists_choices_and_defaults(capsys)
     for listed in ("antipodal, economicgrasp, finegrasp, gsnet, labels, oracle, random", "`neural` extra",
                    "delicate, pile (default: delicate)", noise,
                    "d435_848x480, graspnet_1280x720 (default: d435_848x480)", "arm, floating (default: arm)",
-                   "pybullet (default: pybullet)", "(default: 0)"):
+                   "pybullet, sapien (default: pybullet)", "(default: 0)"):
         assert listed in evaluate, listed
     scene = " ".join(_help(["scene"], capsys).split())
     assert "delicate, pile (default: delicate)" in scene and noise in scene
