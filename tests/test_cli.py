@@ -159,14 +159,15 @@ def test_help_opens_with_what_the_tool_is_and_lists_choices_and_defaults(capsys)
     noise = f"{', '.join(NOISE_TIERS)} (default: fast)"
     top = _help([], capsys)
     assert "closed-loop grasp benchmark" in top and "``" not in top
-    evaluate = " ".join(_help(["evaluate"], capsys).split())
+    # argparse may wrap a line after a hyphen ("part-" / "grounding"): join those back.
+    evaluate = " ".join(_help(["evaluate"], capsys).split()).replace("- ", "-")
     for listed in ("antipodal, economicgrasp, finegrasp, gsnet, labels, oracle, random", "`neural` extra",
-                   "delicate, pile (default: delicate)", noise,
+                   "delicate, object-grounding, part-grounding, pile (default: delicate)", noise,
                    "d435_848x480, graspnet_1280x720 (default: d435_848x480)", "arm, floating (default: arm)",
                    "pybullet, sapien (default: pybullet)", "(default: 0)"):
         assert listed in evaluate, listed
-    scene = " ".join(_help(["scene"], capsys).split())
-    assert "delicate, pile (default: delicate)" in scene and noise in scene
+    scene = " ".join(_help(["scene"], capsys).split()).replace("- ", "-")
+    assert "delicate, object-grounding, part-grounding, pile (default: delicate)" in scene and noise in scene
 
 
 def test_progress_is_one_line_per_episode_without_a_terminal():

@@ -82,6 +82,11 @@ def cmd_list(args) -> int:
     print("policies:")
     for name, target in sorted(available_policies().items()):
         print(f"  {name:12s} {target}")
+    from grasp_bench.grounding.registry import available_grounders
+
+    print("grounders (grounding suites, --grounder):")
+    for name, target in available_grounders().items():
+        print(f"  {name:12s} {target}")
     print("object sets:")
     for name in list_object_sets():
         s = load_object_set(name)
