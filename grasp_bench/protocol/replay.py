@@ -81,7 +81,7 @@ def load_run_config(run_dir: Path) -> RunConfig:
             return RunConfig(policy=config["policy"], seeds=tuple(config["seeds"]),
                              scenes=None if config.get("scenes") is None else tuple(config["scenes"]),
                              policy_options=dict(config.get("policy_options") or {}),
-                             checkpoint=config.get("checkpoint"), bench=bench)
+                             checkpoint=config.get("checkpoint"), bench=bench, grounding=config.get("grounding"))
     raise ConfigError(f"{run_dir} holds neither {RUN_JSON} nor {SUMMARY_JSON}; pass a folder written by "
                       f"`grasp-bench evaluate`")
 
