@@ -77,10 +77,10 @@ class GroundedGraspEnv(ClutterClearEnv):
         if fallback not in FALLBACKS:
             raise ConfigError(f"fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
         super().__init__(suite=chosen, **kwargs)
-        if self.config.physics.backend != "pybullet":
-            raise ConfigError("the grounding suites judge part grasps from the convex piece each finger touches, "
-                              "which only the pybullet backend reports; pass backend='pybullet'")
         self.kind = grounding_kind(chosen)
+        if self.kind == "part" and self.config.physics.backend != "pybullet":
+            raise ConfigError("part grounding judges a grasp by the convex piece each finger touches, which only "
+                              "the pybullet backend reports (sim.backend.contact_pieces); pass backend='pybullet'")
         self.grounder = make_grounder(grounder, grounder_options)
         self.grounder_name = grounder
         self.fallback = fallback
