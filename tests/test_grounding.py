@@ -269,3 +269,34 @@ def test_check_env_passes_on_the_grounded_envs(env_id):
         check_env(env.unwrapped)
     assert not [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     env.close()
+
+
+# -- the semantic object set --------------------------------------------------------------------------
+def test_every_part_prompt_names_labelled_pieces_of_its_object():
+    from grasp_bench.scene.object_set import load_object_set
+
+    semantic = load_object_set("semantic")
+    for prompt in PROMPTS["part-grounding"]:
+        parts = semantic.get(prompt.object).parts
+        named = [p for p in parts if p == prompt.part or p.startswith(prompt.part + "_")]
+        assert named and len(set(parts)) >= 2, (prompt, parts)  # the part, and something that is not it
+    assert len({p for p in semantic.get("pliers").parts if p.startswith("handle_")}) == 2  # a left and a right
+    for prompt in PROMPTS["object-grounding"]:
+        semantic.get(prompt.object)
+
+
+def test_the_semantic_set_regenerates_byte_identical(tmp_path):
+    pytest.importorskip("manifold3d")
+    import filecmp
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, str(repo / "benchmarks" / "generate_semantic_set.py"), "--out", str(tmp_path)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    shipped = repo / "object_sets" / "semantic"
+    generated = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    assert len(generated) == 2 + 3 * 25  # manifest, IR materials, and three files per object
+    for relative in generated:
+        assert filecmp.cmp(tmp_path / relative, shipped / relative, shallow=False), relative
