@@ -6,7 +6,8 @@ RUN_DIR holds ``losses.jsonl`` (``grasp-bench train``'s per-step rows) and ``sco
 (``grasp-bench checkpoint score CKPT --data DIR > score_step<N>.json`` for the checkpoint of step N).
 Writes ``RUN_DIR/learning_curve.png``: top, each loss part as a rolling mean over ``--window`` steps
 (log scale); bottom, the collapse diagnostics of each scored checkpoint (view-head top-1 good, share of
-decoded grasps that are label grasps, Spearman of score vs label score, object coverage).
+decoded grasps that are label grasps, Spearman of score vs label score, object coverage, and the share of
+the 50 best-scored grasps that are label grasps where the score files have it).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-SCORES = ("view_top1_good", "grasp_valid", "score_spearman", "object_coverage")
+SCORES = ("view_top1_good", "grasp_valid", "score_spearman", "object_coverage", "top50_good")
 
 
 def main() -> None:
@@ -49,7 +50,8 @@ def main() -> None:
     scored = sorted((int(re.search(r"(\d+)", p.stem).group(1)), json.loads(p.read_text()))
                     for p in run.glob("score_step*.json"))
     for key in SCORES:
-        bottom.plot([s for s, _ in scored], [d[key] for _, d in scored], "o-", label=key)
+        if all(key in d for _, d in scored):  # older score files lack the top-50 diagnostics
+            bottom.plot([s for s, _ in scored], [d[key] for _, d in scored], "o-", label=key)
     bottom.axhline(0.0, color="grey", lw=0.5)
     bottom.set_xlabel("optimiser step")
     bottom.set_ylabel("offline score (training views)")
