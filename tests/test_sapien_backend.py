@@ -185,8 +185,8 @@ def _episodes(tmp_path, seeds) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.slow
 def test_the_same_seed_gives_identical_rows_in_two_fresh_processes(tmp_path):
+    # Two subprocesses: 10 s at load 3 on 2 cores (46 s at load 8), inside CI's budget for this file.
     # The second process plays another episode first: PhysX's enhanced determinism and a fresh scene per
     # reset make an episode independent of what the process simulated before (evaluate --jobs relies on it).
     alone = _episodes(tmp_path, [1])
