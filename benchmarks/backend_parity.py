@@ -162,13 +162,45 @@ def execute(trial: dict, state: dict, backend: str, mode: str, description=None,
             "physics": row.get("physics"), "target_displacement_m": moved, "seconds": round(seconds, 4)}
 
 
-def run(backend: str, mode: str, limit: int | None) -> None:
+def use_pybullet_inertia() -> None:
+    """Give the SAPIEN backend's objects the inertias the PyBullet backend ends up with (its
+    ``changeDynamics(mass=...)`` replaces the URDF's with a box estimate of the hull's bounds), to measure
+    what that difference moves (``run --variant pybullet-inertia``)."""
+    import grasp_bench.sim.sapien_world as sapien_world
+    from grasp_bench.scene.object_set import load_object_set
+    from grasp_bench.sim.pybullet_world import PyBulletWorld, pose_to_matrix
+
+    world, tensors = PyBulletWorld(), {}
+    for i, spec in enumerate(load_object_set("delicate").objects):
+        T = np.eye(4)
+        T[:3, 3] = (0.0, 0.3 * i, 1.0)
+        world.add_object(i, spec, T)
+        info = world.client.getDynamicsInfo(world.object_body(i), -1)
+        R = pose_to_matrix(info[3], info[4])[:3, :3]
+        tensors[str(spec.urdf)] = (float(info[0]), R @ np.diag(info[2]) @ R.T)
+    world.close()
+    urdf_inertia = sapien_world.urdf_inertia
+
+    def pybullet_inertia(path):
+        mass, _, T = urdf_inertia(path)
+        return (mass, tensors[str(path)][1], T)
+
+    sapien_world.urdf_inertia = pybullet_inertia
+
+
+def run(backend: str, mode: str, limit: int | None, variant: str | None = None) -> None:
     from grasp_bench.robot.description import load_fr3
     from grasp_bench.robot.kinematics import FR3Kinematics
 
     data = json.loads(TRIALS.read_text(encoding="utf-8"))
     states = {s["state"]: s for s in data["states"]}
     path = OUT / f"outcomes-{backend}-{mode}.jsonl"
+    if variant == "pybullet-inertia":
+        if backend != "sapien":
+            raise SystemExit("--variant pybullet-inertia changes the SAPIEN backend only")
+        use_pybullet_inertia()
+        path = OUT / "variants" / f"outcomes-{backend}-{mode}-pybullet_inertia.jsonl"
+        path.parent.mkdir(parents=True, exist_ok=True)
     done = set()
     if path.exists():
         done = {json.loads(line)["trial"] for line in path.read_text(encoding="utf-8").splitlines() if line.strip()}
@@ -326,6 +358,19 @@ def report() -> None:
         lines += ["", "Success disagreements by target object (PyBullet outcome / SAPIEN outcome):", ""]
         lines += [f"- {n}: {x} / {y}: {c}" for (n, x, y), c in by_object.most_common()] or ["- none"]
         lines.append("")
+    for mode in MODES:
+        path = OUT / "variants" / f"outcomes-sapien-{mode}-pybullet_inertia.jsonl"
+        if path.exists() and mode in summary["modes"]:
+            a, b = _rows("pybullet", mode), _rows("sapien", mode)
+            v = {r["trial"]: r for r in map(json.loads, path.read_text(encoding="utf-8").splitlines())}
+            ok = lambda rows, t: rows[t]["outcome"] == "success"  # noqa: E731
+            paired = sorted(set(a) & set(v))
+            summary["modes"][mode]["pybullet_inertia_variant"] = {
+                "success_agreement_with_pybullet": sum(ok(a, t) == ok(v, t) for t in paired) / len(paired),
+                "success_agreement_with_sapien": sum(ok(b, t) == ok(v, t) for t in paired) / len(paired)}
+            lines += [f"SAPIEN with PyBullet's effective object inertias (`run --variant pybullet-inertia`), "
+                      f"`{mode}`: agrees with PyBullet on {sum(ok(a, t) == ok(v, t) for t in paired)}/{len(paired)} "
+                      f"grasps and with SAPIEN's own on {sum(ok(b, t) == ok(v, t) for t in paired)}/{len(paired)}.", ""]
     for name, title in (("finger_widths.json", "Physical test: where the pads stop (`widths`)"),
                         ("pregrasp_check.json", "Physical test: a hand placed into an object (`pregrasp`)")):
         if (OUT / name).exists():
@@ -355,6 +400,8 @@ def main() -> None:
     r.add_argument("--backend", choices=BACKENDS, required=True)
     r.add_argument("--mode", choices=MODES, required=True)
     r.add_argument("--limit", type=int, default=None, help="run at most this many new trials")
+    r.add_argument("--variant", choices=("pybullet-inertia",), default=None,
+                   help="SAPIEN with PyBullet's effective object inertias (rows under variants/)")
     sub.add_parser("report")
     sub.add_parser("widths", help="the physical test: where the pads stop on lone objects, both engines")
     sub.add_parser("pregrasp", help="does the executor's pre-grasp test see a hand placed into an object?")
@@ -365,7 +412,7 @@ def main() -> None:
     if args.command == "make":
         make(args.seeds, args.per_policy, args.per_object)
     elif args.command == "run":
-        run(args.backend, args.mode, args.limit)
+        run(args.backend, args.mode, args.limit, args.variant)
     elif args.command == "widths":
         widths()
     elif args.command == "pregrasp":
