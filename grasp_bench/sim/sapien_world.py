@@ -276,7 +276,9 @@ class SapienWorld:
     def update_contacts(self) -> None:
         """Recompute contacts without moving anything: PhysX finds contacts only inside a step, so one
         step is taken and the state it changed (poses, velocities, joint positions and drive targets)
-        is put back; its contacts stay readable until the next step."""
+        is put back; its contacts stay readable until the next step. PhysX's solver caches are not put
+        back, so the steps after differ in their last bits from steps without the probe: the same on
+        every run all the same."""
         state = self.system.pack()
         for hook in self.before_step:
             hook()
