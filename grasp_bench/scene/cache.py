@@ -61,6 +61,9 @@ _SETTLE_SOURCES = ("scene/clutter.py", "scene/spec.py", "scene/object_set.py", "
 _WORLD_MODULES = "sim/*world*.py"
 """Each backend's World (``sim/pybullet_world.py``, ``sim/sapien_world.py``); a backend's key hashes its
 own ``sim/BACKEND_world.py``, or all of them where it has none by that name."""
+_WORLD_BORROWS = {"sapien": ("sim/pybullet_world.py",)}
+"""Other World modules a backend's World takes code from: SapienWorld reuses PyBulletWorld's settle rule,
+camera meshes and table constants, so an edit there must invalidate SAPIEN-settled scenes too."""
 _BACKEND_DISTRIBUTIONS = {"pybullet": "pybullet", "sapien": "sapien"}
 """Physics backend name -> the PyPI distribution whose version is part of the key."""
 
@@ -78,6 +81,7 @@ def _code_salt(backend: str) -> dict:
     digest = hashlib.sha256()
     own = _PACKAGE_ROOT / "sim" / f"{backend}_world.py"
     worlds = [own] if own.is_file() else sorted(_PACKAGE_ROOT.glob(_WORLD_MODULES))
+    worlds += [_PACKAGE_ROOT / rel for rel in _WORLD_BORROWS.get(backend, ())]
     sources = [_PACKAGE_ROOT / rel for rel in _SETTLE_SOURCES] + worlds
     for path in sources:
         digest.update(path.relative_to(_PACKAGE_ROOT).as_posix().encode() + b"\0")
