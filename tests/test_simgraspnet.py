@@ -515,3 +515,23 @@ def test_softmax_view_loss_teaches_the_argmax_on_one_view(tiny_dataset, tmp_path
     view = [json.loads(line)["view"] for line in log_path(ckpt).read_text().splitlines()]
     taught = [v for v in view if v > 0]
     assert len(taught) >= 4 and taught[-1] < taught[0]
+
+
+def test_dataset_piles_settle_on_sapien_too(tiny_dataset, tmp_path):
+    """``dataset make --backend sapien``: the same scene settled by PhysX, labelled and rendered; an unknown
+    backend is refused before any work."""
+    import shutil
+
+    pytest.importorskip("sapien")
+    with pytest.raises(ConfigError, match="unknown backend"):
+        SceneDataConfig(backend="mujoco")
+    shutil.copytree(tiny_dataset / "labels", tmp_path / "labels")  # the label cache: no relabelling
+    cfg = SceneDataConfig(num_scenes=1, num_views=1, objects_per_scene=2, labels=LabelConfig(num_points=48),
+                          backend="sapien")
+    make_dataset(tmp_path, cfg)
+    meta = json.loads((tmp_path / "dataset.json").read_text())
+    assert meta["config"]["backend"] == "sapien"
+    ours = np.load(tmp_path / "scenes" / "scene_0000" / "scene.npz")["poses_world"]
+    theirs = np.load(tiny_dataset / "scenes" / "scene_0000" / "scene.npz")["poses_world"]
+    assert ours.shape == theirs.shape and np.all(ours[:, 2, 3] < 0.1)  # both objects rest on the table
+    assert (tmp_path / "scenes" / "scene_0000" / "views" / "0000.npz").exists()

@@ -17,7 +17,7 @@ def _cmd_dataset_make(args) -> int:
         num_scenes=args.scenes, num_views=args.views, first_seed=args.seed, object_set=args.object_set,
         objects_per_scene=args.objects, noise_tier=args.noise, labels=LabelConfig(num_points=args.label_points),
         tripod_views=args.tripod_views, suite=args.suite or "",
-        execution=None if args.graspnet_masks else ExecutionModel(),
+        execution=None if args.graspnet_masks else ExecutionModel(), backend=args.backend,
     )
     out = make_dataset(Path(args.out), config, progress=not args.quiet, jobs=args.jobs)
     print(f"wrote {config.num_scenes} scene(s) x {config.num_views} view(s) to {out}")
@@ -41,6 +41,8 @@ def add_dataset_parser(subparsers) -> argparse.ArgumentParser:
                    help="share of the views drawn around the benchmark tripod (0-1; the rest on the quarter sphere)")
     m.add_argument("--suite", default=None, help="use this suite's own layouts (diagnostic overfit data only: "
                    "never train a shipped model on them)")
+    m.add_argument("--backend", default="pybullet", help="physics engine that settles the piles: pybullet or "
+                                                         "sapien (the sapien extra)")
     m.add_argument("--graspnet-masks", action="store_true",
                    help="GraspNet's gripper and table rule in the scene masks (the old labels; for ablations)")
     m.add_argument("--jobs", type=int, default=1, help="worker processes (labels, then scenes); a rerun "

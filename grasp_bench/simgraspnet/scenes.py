@@ -169,6 +169,9 @@ class SceneDataConfig:
     training data for a shipped model."""
     collision_voxel_m: float = 0.004
     """Spacing of the scene's object surface points in the scene collision test, metres."""
+    backend: str = "pybullet"
+    """Physics engine that settles the piles (``PhysicsConfig.backend``: pybullet or sapien); the labels,
+    masks and views do not depend on it beyond the rest poses."""
     labels: LabelConfig = field(default_factory=LabelConfig)
     """Per-object dense label parameters."""
     execution: ExecutionModel | None = field(default_factory=lambda: ExecutionModel())
@@ -180,6 +183,9 @@ class SceneDataConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ConfigError(f"SceneDataConfig.{name} must be an int >= 1, got {v!r}")
+        from grasp_bench.sim.config import PhysicsConfig
+
+        PhysicsConfig(backend=self.backend)  # an unknown or uninstalled backend fails here, before any work
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -469,13 +475,15 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     from grasp_bench.scene.object_set import load_object_set
     from grasp_bench.sensors.camera import D435Camera
     from grasp_bench.sim.backend import make_world, populate
+    from grasp_bench.sim.config import PhysicsConfig
 
     clock = {} if timings is None else timings
     t0 = time.perf_counter()
     spec = scene_spec(config, scene_index)
     seed = spec.seed
     object_set = load_object_set(spec.object_set)
-    settled = settle_scene(spec, object_set=object_set)
+    physics = PhysicsConfig(backend=config.backend)
+    settled = settle_scene(spec, physics, object_set=object_set)
     folder = Path(out) / "scenes" / f"scene_{scene_index:04d}"
     (folder / "views").mkdir(parents=True, exist_ok=True)
     clock["settle_s"] = time.perf_counter() - t0
@@ -513,7 +521,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     label_world = np.concatenate(label_world)
     label_g = np.concatenate([arrays[f"point_graspness_{i}"] for i in range(len(labels))])
     box = Workspace(z_min_m=-0.01, z_max_m=0.2)  # keep the table around the pile: objectness negatives
-    with make_world() as world:
+    with make_world(physics) as world:
         populate(world, settled, object_set)
         instances = world.mesh_instances()
     clock["views_s"] = []
