@@ -87,7 +87,9 @@ def pieces_cup() -> Pieces:
     segments = 16  # wall pieces: each a hull of a 22.5-degree annulus sector (0.8 mm sag inside)
     pieces: Pieces = [("body", Manifold.cylinder(base, r_out, r_out, 48))]
     for k in range(segments):
-        a0, a1 = 2 * math.pi * k / segments, 2 * math.pi * (k + 1) / segments
+        # Each sector reaches 0.01 rad into the next: neighbours that only share a face leave the union
+        # open (not watertight) under manifold3d 3.x.
+        a0, a1 = 2 * math.pi * k / segments, 2 * math.pi * (k + 1) / segments + 0.01
         corners = [(r * math.cos(a), r * math.sin(a), z)
                    for r in (r_in, r_out) for a in np.linspace(a0, a1, 4) for z in (0.0, height)]
         pieces.append(("body", Manifold.hull_points(np.asarray(corners))))

@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 import trimesh
-from manifold3d import CrossSection, Manifold, Mesh64, OpType
+from manifold3d import CrossSection, JoinType, Manifold, Mesh64, OpType
 
 from grasp_bench.scene.object_set import MANIFEST_NAME, MANIFEST_VERSION, size_class_for_width
 
@@ -95,7 +95,9 @@ def circle(radius: float, cx: float = 0.0, cy: float = 0.0, segments: int = 32) 
 def rounded_rect(size_x: float, size_y: float, radius: float, segments: int = 32) -> CrossSection:
     """A centred rectangle with rounded corners."""
     core = CrossSection.square((size_x - 2 * radius, size_y - 2 * radius), center=True)
-    return core.offset(radius, circular_segments=segments)
+    # Positional: manifold3d 3.x names the last argument circular_segments, 4.x quality (an int is the
+    # segment count in both).
+    return core.offset(radius, JoinType.Round, 2.0, segments)
 
 
 def loft_x(stations: list[tuple[float, float, float, float]], ring: int = 16, exponent: float = 2.0) -> Manifold:

@@ -9,8 +9,8 @@
     </contact>
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0.1432"/>
-      <inertia ixx="1.031376e-04" ixy="6.272618e-13" ixz="-5.268362e-06" iyy="1.242557e-04" iyz="-4.604795e-13" izz="1.192242e-04"/>
+      <mass value="0.1438"/>
+      <inertia ixx="1.035483e-04" ixy="1.121285e-09" ixz="-5.255232e-06" iyy="1.246801e-04" iyz="1.206890e-11" izz="1.196599e-04"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>

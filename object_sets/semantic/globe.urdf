@@ -10,7 +10,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.06"/>
-      <inertia ixx="2.628702e-05" ixy="2.104533e-22" ixz="-8.418133e-22" iyy="2.628702e-05" iyz="2.104533e-22" izz="2.072466e-05"/>
+      <inertia ixx="2.628702e-05" ixy="-2.959500e-23" ixz="5.261333e-23" iyy="2.628702e-05" iyz="-3.156800e-22" izz="2.072466e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>

@@ -10,7 +10,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.04"/>
-      <inertia ixx="5.079242e-06" ixy="2.888950e-12" ixz="4.749476e-06" iyy="3.466282e-05" iyz="-3.896717e-13" izz="3.584471e-05"/>
+      <inertia ixx="5.079238e-06" ixy="5.849540e-12" ixz="4.749487e-06" iyy="3.466291e-05" iyz="-8.742218e-13" izz="3.584479e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>

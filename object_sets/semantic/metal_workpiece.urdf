@@ -10,7 +10,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.0599"/>
-      <inertia ixx="6.651190e-06" ixy="2.895434e-23" ixz="-2.165851e-06" iyy="1.419156e-05" iyz="-8.887375e-23" izz="1.652537e-05"/>
+      <inertia ixx="6.651190e-06" ixy="5.790869e-23" ixz="-2.165851e-06" iyy="1.419156e-05" iyz="-1.035520e-23" izz="1.652537e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>

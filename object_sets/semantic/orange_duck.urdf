@@ -10,7 +10,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.018"/>
-      <inertia ixx="3.826280e-06" ixy="1.164011e-07" ixz="-8.777696e-07" iyy="5.184444e-06" iyz="1.092012e-07" izz="4.375541e-06"/>
+      <inertia ixx="3.826280e-06" ixy="1.164014e-07" ixz="-8.777696e-07" iyy="5.184444e-06" iyz="1.092013e-07" izz="4.375541e-06"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>

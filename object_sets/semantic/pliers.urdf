@@ -10,7 +10,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.07"/>
-      <inertia ixx="8.893909e-06" ixy="-1.904023e-21" ixz="-2.091853e-12" iyy="6.341553e-05" iyz="-2.098626e-11" izz="7.124587e-05"/>
+      <inertia ixx="8.893909e-06" ixy="1.821922e-13" ixz="3.046595e-13" iyy="6.341553e-05" iyz="-1.776507e-11" izz="7.124587e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>

@@ -10,7 +10,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.045"/>
-      <inertia ixx="5.958886e-06" ixy="-6.290813e-12" ixz="-4.132049e-06" iyy="3.551237e-05" iyz="-9.017839e-13" izz="3.254419e-05"/>
+      <inertia ixx="5.958884e-06" ixy="-1.114569e-13" ixz="-4.132048e-06" iyy="3.551241e-05" iyz="-8.402007e-13" izz="3.254423e-05"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
