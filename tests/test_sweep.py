@@ -132,7 +132,14 @@ def local_ray(tmp_path_factory):
     # Ray's workers (and the policy workers they spawn) inherit this process's environment at init.
     os.environ["PYTHONPATH"] = os.pathsep.join([str(plugin), *([saved] if saved else [])])
     sys.path.insert(0, str(plugin))
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # As run_sweep does: ray.init puts the current directory (here the checkout, whose grasp_bench/ lacks
+    # the install-time data folders) on the workers' sys.path.
+    here = os.getcwd()
+    os.chdir(tmp_path_factory.mktemp("ray_cwd"))
+    try:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    finally:
+        os.chdir(here)
     try:
         yield ray
     finally:

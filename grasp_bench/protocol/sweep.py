@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -376,10 +377,18 @@ def run_sweep(config: SweepConfig, out: Path | str, *, address: str | None = Non
     started = not ray.is_initialized()
     if started:
         kwargs = {"include_dashboard": False, "log_to_driver": ray_logs, "logging_level": logging.WARNING}
-        if address is None:
-            ray.init(num_cpus=num_cpus, **kwargs)
-        else:
-            ray.init(address=address, **kwargs)
+        # ray.init puts the current directory on every worker's sys.path. Run from a source checkout
+        # with a non-editable install, that checkout's grasp_bench/ (without the data folders mapped in at
+        # install time) would shadow the installed package in the workers; the output folder is neutral.
+        here = os.getcwd()
+        os.chdir(out)
+        try:
+            if address is None:
+                ray.init(num_cpus=num_cpus, **kwargs)
+            else:
+                ray.init(address=address, **kwargs)
+        finally:
+            os.chdir(here)
     try:
         task = ray.remote(_cell_task)
         submitted = time.perf_counter()
