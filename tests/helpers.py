@@ -64,3 +64,23 @@ def write_plugin_distribution(root, package: str, entry_name: str, class_name: s
     dist.mkdir()
     (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {package.replace('_', '-')}\nVersion: 0.1\n")
     (dist / "entry_points.txt").write_text(f"[grasp_bench.policies]\n{entry_name} = {package}:{class_name}\n")
+
+
+def place_on_table(world, object_set, names, xy) -> None:
+    """Add ``names`` (scene indices 0, 1, ...) upright at the table positions ``xy`` (world, m), 2 mm above
+    the table, and let them settle: the fixed scenes of the executor and backend tests."""
+    for i, (name, (x, y)) in enumerate(zip(names, xy)):
+        spec = object_set.get(name)
+        T = np.eye(4)
+        T[:3, 3] = (x, y, 0.5 * spec.dimensions_m[2] + 0.002)
+        world.add_object(i, spec, T)
+    world.settle()
+
+
+def grasp_from_above(world, index: int, width=None, depth: float = 0.02):
+    """A top-down GraspSet (world frame) on scene object ``index`` at its current pose: its graspable
+    width unless ``width`` (m) is given, ``depth`` (m) below its top."""
+    spec = world.object_spec(index)
+    T = world.object_pose(index)
+    width = spec.graspable_width_m if width is None else width
+    return top_down_grasp_world(T, spec.dimensions_m, width, T[2, 3] + 0.5 * spec.dimensions_m[2], depth_m=depth)

@@ -1,4 +1,4 @@
-"""The backend interface: the PyBullet classes provide every member of the protocols the rest uses."""
+"""The backend interface: the PyBullet and SAPIEN classes provide every member of the protocols the rest uses."""
 
 import typing
 
@@ -29,10 +29,14 @@ def test_the_world_provides_the_world_protocol():
         world.close()
 
 
+@pytest.mark.parametrize("backend", ["pybullet", "sapien"])
 @pytest.mark.parametrize("mode, protocol", [("arm", Arm), ("floating", FloatingHand)])
-def test_each_robot_provides_its_protocol_and_one_hand_model(mode, protocol):
-    world = make_world()
+def test_each_robot_provides_its_protocol_and_one_hand_model(mode, protocol, backend):
+    if backend == "sapien":
+        pytest.importorskip("sapien")
+    world = make_world(PhysicsConfig(backend=backend))
     try:
+        assert sorted(n for n in _members(World) if not hasattr(world, n)) == []
         robot = make_robot(world, load_fr3(), mode)
         assert sorted(n for n in _members(protocol) if not hasattr(robot, n)) == []
         world.step(10)

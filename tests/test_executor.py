@@ -11,7 +11,7 @@ from grasp_bench.robot.kinematics import FR3Kinematics
 from grasp_bench.sim.pybullet_hand import PyBulletFloatingHand
 from grasp_bench.sim.pybullet_robot import PyBulletRobot
 from grasp_bench.sim.pybullet_world import PyBulletWorld
-from helpers import top_down_grasp_world
+from helpers import grasp_from_above, place_on_table, top_down_grasp_world
 
 IDENTITY = np.eye(4)  # grasps below are given in the world frame: the "camera" is the world
 
@@ -23,12 +23,7 @@ def kinematics():
 
 def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm", grip_force_n=None):
     world = PyBulletWorld()
-    for i, (name, (x, y)) in enumerate(zip(names, xy)):
-        spec = delicate.get(name)
-        T = np.eye(4)
-        T[:3, 3] = (x, y, 0.5 * spec.dimensions_m[2] + 0.002)
-        world.add_object(i, spec, T)
-    world.settle()
+    place_on_table(world, delicate, names, xy)
     if mode == "arm":
         robot = PyBulletRobot(world, kinematics.description)
     else:
@@ -38,10 +33,7 @@ def make_world(delicate, kinematics, names, xy=((0.5, 0.0),), mode="arm", grip_f
 
 
 def grasp_on(world, delicate, index, width=None, depth=0.02):
-    spec = world.object_spec(index)
-    T = world.object_pose(index)
-    width = spec.graspable_width_m if width is None else width
-    return top_down_grasp_world(T, spec.dimensions_m, width, T[2, 3] + 0.5 * spec.dimensions_m[2], depth_m=depth)
+    return grasp_from_above(world, index, width, depth)
 
 
 @pytest.mark.parametrize("mode", ["arm", "floating"])

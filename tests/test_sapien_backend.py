@@ -16,10 +16,9 @@ from grasp_bench.errors import ConfigError
 from grasp_bench.outcome import Outcome
 from grasp_bench.robot.description import load_fr3
 from grasp_bench.robot.executor import ExecutorConfig, GraspExecutor
-from grasp_bench.sim.backend import Arm, FloatingHand, World, make_robot, make_world
+from grasp_bench.sim.backend import make_robot, make_world
 from grasp_bench.sim.config import PhysicsConfig
-from helpers import top_down_grasp_world
-from test_backend import _members
+from helpers import grasp_from_above, place_on_table, top_down_grasp_world
 
 pytest.importorskip("sapien")
 
@@ -36,35 +35,9 @@ def kinematics():
 
 def scene(delicate, kinematics, names, mode, xy=((0.5, 0.0),), physics=SAPIEN):
     world = make_world(physics)
-    for i, (name, (x, y)) in enumerate(zip(names, xy)):
-        spec = delicate.get(name)
-        T = np.eye(4)
-        T[:3, 3] = (x, y, 0.5 * spec.dimensions_m[2] + 0.002)
-        world.add_object(i, spec, T)
-    world.settle()
+    place_on_table(world, delicate, names, xy)
     robot = make_robot(world, kinematics.description, mode)
     return world, GraspExecutor(world, robot, ExecutorConfig(mode=mode), kinematics if mode == "arm" else None)
-
-
-def grasp_on(world, index, width=None, depth=0.02):
-    spec = world.object_spec(index)
-    T = world.object_pose(index)
-    width = spec.graspable_width_m if width is None else width
-    return top_down_grasp_world(T, spec.dimensions_m, width, T[2, 3] + 0.5 * spec.dimensions_m[2], depth_m=depth)
-
-
-def test_the_sapien_world_and_robots_provide_the_protocols():
-    world = make_world(SAPIEN)
-    try:
-        assert sorted(n for n in _members(World) if not hasattr(world, n)) == []
-        for mode, protocol in (("arm", Arm), ("floating", FloatingHand)):
-            robot = make_robot(world, load_fr3(), mode)
-            assert sorted(n for n in _members(protocol) if not hasattr(robot, n)) == []
-        world.step(10)
-        assert robot.finger_width() == pytest.approx(2 * robot.description.finger_max_m, abs=1e-3)  # held open
-        assert robot.contacts_with_table() == []
-    finally:
-        world.close()
 
 
 @pytest.mark.parametrize("mode", ["arm", "floating"])
@@ -72,7 +45,7 @@ def test_the_sapien_world_and_robots_provide_the_protocols():
 def test_a_known_good_grasp_lifts_its_object(delicate, kinematics, name, mode):
     world, executor = scene(delicate, kinematics, [name], mode)
     with world:
-        result = executor.execute(grasp_on(world, 0), IDENTITY)
+        result = executor.execute(grasp_from_above(world, 0), IDENTITY)
         assert result.outcome is Outcome.SUCCESS, result
         assert result.object_name == name and result.removed == (0,)
         assert world.object_pose(0)[2, 3] > 0.1  # carried up with the hand
@@ -92,7 +65,7 @@ def test_fingers_landing_on_the_object_collide(delicate, kinematics):
     world, executor = scene(delicate, kinematics, ["earbud_case"], "floating")
     with world:
         # 45 mm wide case, hand opened to only 1 + 2 cm: the fingertips come down on its lid.
-        assert executor.execute(grasp_on(world, 0, width=0.01), IDENTITY).outcome is Outcome.COLLISION
+        assert executor.execute(grasp_from_above(world, 0, width=0.01), IDENTITY).outcome is Outcome.COLLISION
 
 
 @pytest.mark.parametrize("name", ["eraser", "die"])
@@ -145,7 +118,7 @@ def test_a_fresh_world_repeats_an_attempt_bit_for_bit(delicate, kinematics):
         world, executor = scene(delicate, kinematics, ["lip_balm", "eraser", "die"], "floating",
                                 xy=((0.5, 0.0), (0.5, 0.06), (0.42, -0.05)))
         with world:
-            row = executor.execute(grasp_on(world, 1), IDENTITY).to_dict()
+            row = executor.execute(grasp_from_above(world, 1), IDENTITY).to_dict()
             executor.retreat()
             return row, {i: world.object_pose(i).tolist() for i in world.object_indices}
 
