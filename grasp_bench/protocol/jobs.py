@@ -12,8 +12,10 @@ memory for the ones before it. The file is therefore the serial run's file, timi
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import signal
+import threading
 import traceback
 from collections.abc import Callable
 from multiprocessing.connection import wait
@@ -24,6 +26,21 @@ from grasp_bench.protocol.runner import RunConfig, _open_rows, _suite_scenes, ma
 from grasp_bench.protocol.worker import PolicyWorker
 
 __all__ = ["run_suite_jobs"]
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold a Ctrl-C that arrives inside the block until the block ends (POSIX, main thread; elsewhere a
+    no-op). Each row is made durable on its own (an fsync per row), so an interrupt between an episode's
+    attempt rows and its episode row would otherwise leave half an episode in a parallel run's file."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _raise_system_exit(signum, frame):
@@ -118,11 +135,12 @@ def run_suite_jobs(policy_spec, config: RunConfig, out_dir: Path, jobs: int, *, 
                     scene, seed, rows = payload
                     finished[(scene, seed)] = rows
             while written < len(planned) and planned[written] in finished:
-                for row in finished.pop(planned[written]):
-                    writer.write(row)
-                    callback = on_attempt if row["kind"] == "attempt" else on_episode
-                    if callback is not None:
-                        callback(row)
+                with _sigint_deferred():  # an episode's rows reach the file whole, or not at all
+                    for row in finished.pop(planned[written]):
+                        writer.write(row)
+                        callback = on_attempt if row["kind"] == "attempt" else on_episode
+                        if callback is not None:
+                            callback(row)
                 written += 1
     finally:
         writer.close()
