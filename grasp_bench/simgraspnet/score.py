@@ -39,6 +39,13 @@ decoded grasps of a view are also looked up in the labels (seeds within 5 mm of 
 * ``label_view_seeds``: share of seeds that have any labelled view at all, the density of the view head's
   supervision (a property of the data, not of the model).
 
+Where the rest of the 50 come from, each a share of all 50 (with ``top50_good_all`` and
+``top50_collision_all`` they sum to 1): ``top50_unlabelled``, seeds without any labelled view (no label
+point within 5 mm, or a label point none of whose views holds a collision-free grasp): the graspness head
+put a seed there and the score head rated it anyway; ``top50_wrong_view``, seeds with labelled views whose
+decoded view is not one of them; ``top50_empty_cell``, the right view but an (angle, depth) cell with no
+label grasp.
+
 ``object_fraction`` (the share of object points) is the accuracy of calling every point table. Run on views
 the model has not trained on (``dataset make`` with other seeds) to measure generalisation.
 """
@@ -108,6 +115,11 @@ class CheckpointScore:
     top50_collision: float = float("nan")
     seed_views_distinct: float = float("nan")
     label_view_seeds: float = float("nan")
+    top50_good_all: float = float("nan")
+    top50_collision_all: float = float("nan")
+    top50_unlabelled: float = float("nan")
+    top50_wrong_view: float = float("nan")
+    top50_empty_cell: float = float("nan")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -197,6 +209,7 @@ class _HeadTally:
         self.top1_good, self.top1_chance, self.top5 = [], [], []
         self.valid: list[bool] = []
         self.top_good, self.top_coll, self.seed_views, self.label_dense = [], [], [], []
+        self.top_kind: list[np.ndarray] = []  # per view, the _TOP_KINDS index of each of the 50 best
 
     def add(self, model, sample: dict, voxels) -> None:
         from grasp_bench.policies.neural.models import NUM_DEPTH
@@ -234,6 +247,7 @@ class _HeadTally:
         if len(top_lab):
             self.top_good.append(cell_good[top_lab])
             self.top_coll.append(labels["collision"][top_lab, a_all[top_lab], d_all[top_lab]])
+        self.top_kind.append(_top_kinds(top, labels, view_idx, a_all, d_all, cell_good))
         lab = labels["valid"] & (labels["view"].max(axis=1) > 0)
         if not lab.any():
             return
@@ -273,7 +287,25 @@ class _HeadTally:
             "top50_good": mean(self.top_good), "top50_collision": mean(self.top_coll),
             "seed_views_distinct": float(np.mean(self.seed_views)) if self.seed_views else float("nan"),
             "label_view_seeds": float(np.mean(self.label_dense)) if self.label_dense else float("nan"),
+            **self._kind_shares(),
         }
+
+    def _kind_shares(self) -> dict:
+        kinds = np.concatenate(self.top_kind) if self.top_kind else np.zeros(0, int)
+        return {f"top50_{name}": float(np.mean(kinds == k)) if len(kinds) else float("nan")
+                for k, name in enumerate(_TOP_KINDS)}
+
+
+_TOP_KINDS = ("good_all", "collision_all", "unlabelled", "wrong_view", "empty_cell")
+
+
+def _top_kinds(top: np.ndarray, labels: dict, view_idx: np.ndarray, a: np.ndarray, d: np.ndarray,
+               cell_good: np.ndarray) -> np.ndarray:
+    """The :data:`_TOP_KINDS` index of each seed in ``top``, by what its labels say of its decoded grasp."""
+    labelled = labels["valid"][top] & (labels["view"][top].max(axis=1) > 0)
+    right_view = labels["view"][top, view_idx[top]] > 0
+    collided = labels["collision"][top, a[top], d[top]] & (labels["mu"][top, a[top], d[top]] > 0)
+    return np.select([cell_good[top], collided, ~labelled, ~right_view], [0, 1, 2, 3], default=4)
 
 
 def _decoded_cells(model, pred) -> tuple[np.ndarray, np.ndarray]:
