@@ -56,11 +56,33 @@ def _top_down(env, T_world_body: np.ndarray, point_body, closing_body, width_m: 
     return world.transformed(np.linalg.inv(u._frame.T_world_camera))
 
 
-@pytest.fixture(scope="module")
-def cup_env():
-    env = gym.make("GroundedGrasp-Part-v0", fallback="unfiltered", max_episode_steps=-1)
+@pytest.fixture(scope="module", params=["pybullet", "sapien"])
+def cup_env(request):
+    """The part env on each backend (SAPIEN's hand reads the piece from PhysX's shape, PyBullet's finds
+    it from the contact point: the same judging either way)."""
+    if request.param == "sapien":
+        pytest.importorskip("sapien")
+    env = gym.make("GroundedGrasp-Part-v0", fallback="unfiltered", max_episode_steps=-1, backend=request.param)
     yield env
     env.close()
+
+
+def _spy_on_sapien_pieces(env) -> list:
+    """On SAPIEN, record each (reported piece, contact point in the body frame) the judge reads, so that a
+    test can check PhysX's shape against ``scene.pieces``' look-up from the point; on PyBullet nothing
+    (its piece is that look-up)."""
+    world, seen = env.unwrapped._world, []
+    if not hasattr(world, "contact_pieces_between"):
+        return seen
+    read = world.contact_pieces_between
+
+    def recording(names, index):
+        out = read(names, index)
+        seen.extend((piece, point) for _, _, piece, point in out)
+        return out
+
+    world.contact_pieces_between = recording  # this env's world only; dropped with it at the next reset
+    return seen
 
 
 def _cup_trial(env, kind: str) -> dict:
@@ -80,8 +102,16 @@ def _cup_trial(env, kind: str) -> dict:
         grasp = _top_down(env, T, point, (1.0, 0.0, 0.0), 0.025, 0.02)
     target = resolve_target(env.unwrapped._prompt, env.unwrapped.privileged_state())
     in_mask = filter_grasps(grasp, target.mask, env.unwrapped._frame.intrinsics.K).to_dict()["n_in_mask"]
+    seen = _spy_on_sapien_pieces(env)
     _, reward, terminated, _, info = env.step(grasp)
     assert terminated and info["end_reason"] == "trial_done"
+    if seen:  # SAPIEN: PhysX's shape is a piece the point lies on (PyBullet's look-up would pick it, or,
+        # on the seam of two touching pieces, which both contain the point, the lower one)
+        reported = np.array([piece for piece, _ in seen])
+        outside_m = pieces.outside_distance(np.stack([point for _, point in seen]))
+        assert (outside_m[np.arange(len(seen)), reported] <= outside_m.min(axis=1) + 1e-4).all()
+        looked_up = pieces.piece_of(np.stack([point for _, point in seen]))
+        assert [spec.parts[k] for k in reported] == [spec.parts[k] for k in looked_up]
     return {**info["attempt"], "in_mask": in_mask, "reward": reward}
 
 

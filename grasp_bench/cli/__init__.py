@@ -144,9 +144,12 @@ def cmd_evaluate(args) -> int:
     # built in a worker process by run_suite, which can then stop a plan() past --plan-timeout
     policy = _QuietPolicySpec(PolicySpec(args.policy, options, str(checkpoint) if checkpoint else None))
     grounding = None
-    if args.grounder is not None or args.grounder_arg or args.mask_fallback is not None:
+    if (args.grounder is not None or args.grounder_arg or args.mask_fallback is not None
+            or args.grounder_timeout is not None):
         grounding = {"grounder": args.grounder or "oracle", "grounder_options": _policy_args(args.grounder_arg),
                      "fallback": args.mask_fallback or "none"}
+        if args.grounder_timeout is not None:  # only when given: runs recorded before the flag still resume
+            grounding["grounder_timeout_s"] = args.grounder_timeout
     config = RunConfig(
         policy=args.policy, seeds=args.seeds, scenes=tuple(args.scenes) if args.scenes is not None else None,
         policy_options=options, checkpoint=str(checkpoint) if checkpoint else None, bench=bench, grounding=grounding,
@@ -308,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an option of the grounder, e.g. miss_rate=0.2 (repeatable)")
     p.add_argument("--mask-fallback", choices=("none", "unfiltered"),
                    help="grounding suites: what runs when no grasp is in the mask (default none: the trial fails)")
+    p.add_argument("--grounder-timeout", type=float, metavar="SECONDS",
+                   help="grounding suites: run the grounder in its own process and count a call past SECONDS "
+                        "as a grounding failure (default: in-process, no limit; docs/grounding.md)")
     add_config_arguments(p)
     add_run_arguments(p)
     p.add_argument("--out", required=True)

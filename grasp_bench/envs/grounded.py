@@ -9,10 +9,11 @@ grasp is executed, and ``evaluate`` judges it. Everything else (scene, camera, r
 of lifted objects) is ``ClutterClearEnv``'s, inherited unchanged.
 
 Judging, in the order applied:
-- **grounding failed**: the grounder raised, returned something ``grounding.base.check_mask`` refuses,
-  found nothing, or gave a mask of which less than ``GROUNDING_PRECISION_MIN`` lies on the prompt's
-  true object (or part). The robot does not move and the trial is excluded from the success rate
-  (``attempts`` stays 0) and counted, as the paper excludes its grounding failures.
+- **grounding failed**: the grounder raised (in ``reset`` or ``ground``), ran past
+  ``grounder_timeout_s``, returned something ``grounding.base.check_mask`` refuses, found nothing, or
+  gave a mask of which less than ``GROUNDING_PRECISION_MIN`` lies on the prompt's true object (or part).
+  The robot does not move and the trial is excluded from the success rate (``attempts`` stays 0) and
+  counted, as the paper excludes its grounding failures.
 - **no grasp in the mask**: with the default fallback ``none`` the trial fails as ``no_grasp_in_mask``;
   with ``unfiltered`` the policy's whole set is executed and the row says so.
 - **physics** (the executor): lifted and held through the hold, or the failure reason.
@@ -51,6 +52,33 @@ def grounder_seed(reset_seed: int, scene: int) -> int:
     return int(np.random.SeedSequence([int(reset_seed), int(scene), _GROUNDER_KEY]).generate_state(1)[0])
 
 
+def _checked_timeout(value) -> float | None:
+    """``grounder_timeout_s`` as a float > 0 (or None); ConfigError naming the flag otherwise."""
+    if value is None:
+        return None
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        seconds = float("nan")
+    if isinstance(value, bool) or not np.isfinite(seconds) or seconds <= 0:
+        raise ConfigError(f"grounder_timeout_s (--grounder-timeout) must be a number of seconds > 0, or None for "
+                          f"no limit; got {value!r}")
+    return seconds
+
+
+def _grounder_error(exc: Exception, during: str = "") -> str:
+    """A row's words (at most 500 characters) for what a grounder call raised: a timeout (its message
+    names the call, the limit and the flag), else the grounder's own error type (also from a worker)
+    and message; ``during`` names a call other than ``ground``."""
+    from grasp_bench.grounding.worker import GrounderTimeout
+    from grasp_bench.protocol.worker import WorkerFault
+
+    if isinstance(exc, GrounderTimeout):
+        return f"the grounder timed out: {exc}"[:500]
+    name = exc.type_name if isinstance(exc, WorkerFault) else type(exc).__name__
+    return f"the grounder raised {name}{during}: {exc}"[:500]
+
+
 class GroundedGraspEnv(ClutterClearEnv):
     """``ClutterClearEnv`` for one prompt per episode; see the module docstring for the judging.
 
@@ -58,15 +86,19 @@ class GroundedGraspEnv(ClutterClearEnv):
       grounder: registered grounder name (``grasp_bench.grounders``; default "oracle").
       grounder_options: its constructor options (JSON-able).
       fallback: what runs when no grasp is in the mask, one of ``grounding.mask_filter.FALLBACKS``.
+      grounder_timeout_s: seconds (> 0) one grounder call may take (its build: at least 10 min); the
+        grounder then runs in its own process (``grounding.worker``), and a call past the limit is a
+        grounding failure. None (default): the grounder runs in this process, unlimited (docs/grounding.md).
     Info: ``ClutterClearEnv``'s, plus ``prompt`` (reset and step), ``grounder``; the step's ``attempt``
     carries ``grounding`` (the target, the mask's pixels and precision, why it failed), ``mask_filter``
     (grasps proposed and in the mask, the fallback used) and, for part prompts, ``part_contacts``.
     """
 
     def __init__(self, suite: str = "object-grounding", grounder: str = "oracle", grounder_options: dict | None = None,
-                 fallback: str = "none", **kwargs):
+                 fallback: str = "none", grounder_timeout_s: float | None = None, **kwargs):
         from grasp_bench.grounding.mask_filter import FALLBACKS
         from grasp_bench.grounding.registry import make_grounder
+        from grasp_bench.grounding.worker import GrounderSpec, GrounderWorker
         from grasp_bench.scene.grounding_suites import GROUNDED_SUITES, grounding_kind
         from grasp_bench.sensors.raycast import RaycastRenderer
 
@@ -76,12 +108,14 @@ class GroundedGraspEnv(ClutterClearEnv):
             raise ConfigError(f"GroundedGraspEnv needs a grounding suite ({', '.join(GROUNDED_SUITES)}), got {chosen!r}")
         if fallback not in FALLBACKS:
             raise ConfigError(f"fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
+        self.grounder_timeout_s = _checked_timeout(grounder_timeout_s)
         super().__init__(suite=chosen, **kwargs)
         self.kind = grounding_kind(chosen)
-        if self.kind == "part" and self.config.physics.backend != "pybullet":
-            raise ConfigError("part grounding judges a grasp by the convex piece each finger touches, which only "
-                              "the pybullet backend reports (sim.backend.contact_pieces); pass backend='pybullet'")
-        self.grounder = make_grounder(grounder, grounder_options)
+        if self.grounder_timeout_s is None:
+            self.grounder = make_grounder(grounder, grounder_options)
+        else:  # in its own process, where a hung call can be stopped (1-2 s to start; docs/grounding.md)
+            self.grounder = GrounderWorker(GrounderSpec(grounder, dict(grounder_options or {})),
+                                           self.grounder_timeout_s, name=grounder)
         self.grounder_name = grounder
         self.fallback = fallback
         self._piece_renderer = RaycastRenderer()
@@ -89,6 +123,7 @@ class GroundedGraspEnv(ClutterClearEnv):
         self._piece_segmentation: np.ndarray | None = None
         self._prompt = None
         self._scene_index = 0
+        self._reset_failure: str | None = None  # why the grounder's reset failed this episode, if it did
 
     # -- episode set-up ----------------------------------------------------------------------------
     def _scene_spec_for(self, seed: int, options: dict):
@@ -103,7 +138,11 @@ class GroundedGraspEnv(ClutterClearEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = super().reset(seed=seed, options=options)
-        self.grounder.reset(grounder_seed(self._episode_seed, self._scene_index))
+        self._reset_failure = None
+        try:
+            self.grounder.reset(grounder_seed(self._episode_seed, self._scene_index))
+        except Exception as exc:  # a grounder that cannot start this trial fails it at grounding, never the run
+            self._reset_failure = _grounder_error(exc, during=" in reset(seed)")
         return obs, {**info, "prompt": self._prompt.to_dict(), "grounder": self.grounder_name}
 
     def _capture(self) -> None:
@@ -155,14 +194,16 @@ class GroundedGraspEnv(ClutterClearEnv):
         facts: dict = {"grounder": self.grounder_name, "target": target.to_dict()}
         if target.object_index is None or not target.mask.any():
             return None, {**facts, "failure": f"the prompt's target is not visible ({target.detail})"}, target
+        if self._reset_failure is not None:
+            return None, {**facts, "failure": self._reset_failure}, target
         frame = self._frame
         observation = Observation(depth=frame.depth, rgb=frame.rgb, intrinsics=frame.intrinsics,
                                   T_world_camera=frame.T_world_camera, workspace=self._scene_spec.workspace,
                                   privileged=truth if self.grounder.requires_privileged else {})
         try:
             answer = self.grounder.ground(self._prompt, observation)
-        except Exception as exc:  # a faulty grounder fails its trial, never the run
-            return None, {**facts, "failure": f"the grounder raised {type(exc).__name__}: {exc}"[:500]}, target
+        except Exception as exc:  # a faulty (or, in a worker, hung) grounder fails its trial, never the run
+            return None, {**facts, "failure": _grounder_error(exc)}, target
         mask, why = check_mask(answer, frame.depth.shape)
         if mask is None:
             return None, {**facts, "failure": why}, target
@@ -241,6 +282,12 @@ class GroundedGraspEnv(ClutterClearEnv):
             counts = self._counts.after_attempt(result.outcome.is_success, self._size_class(result.object_name),
                                                 len(self._world.object_indices))
         return counts, EpisodeStatus(True, False, EndReason.TRIAL_DONE)
+
+    def close(self) -> None:
+        close_grounder = getattr(getattr(self, "grounder", None), "close", None)  # a GrounderWorker's process
+        if close_grounder is not None:
+            close_grounder()
+        super().close()
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)

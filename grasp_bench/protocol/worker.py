@@ -1,12 +1,17 @@
-"""A policy in its own process, so that a ``plan()`` running past its time limit can be stopped.
+"""A plug-in (a policy, a grounder) in its own process, so that a call running past its time limit can be
+stopped.
 
-The worker builds the policy itself (from a :class:`PolicySpec`, or any picklable zero-argument
-callable that returns a policy), so nothing about it lives in the runner's process. The runner sends
-``reset(seed)`` and ``plan(observation)`` over a pipe and waits at most ``timeout_s``; past that, the
-worker is killed, a fresh one is built and reset with the episode's seed, and :class:`PolicyTimeout`
-is raised for the runner to record. A fault inside the policy (any exception, ``sys.exit()``, even the
-process dying) comes back as :class:`PolicyFault` with the policy's own traceback. Ctrl-C is the
-runner's: the worker ignores SIGINT and is killed when the runner stops.
+The worker builds the plug-in itself (from a :class:`PolicySpec`, a ``GrounderSpec``, or any picklable
+zero-argument callable that returns one), so nothing about it lives in the caller's process. The caller
+sends ``reset(seed)`` and the plug-in's own calls (``plan(observation)``, ``ground(prompt, observation)``)
+over a pipe and waits at most ``timeout_s``; past that, the worker is killed, a fresh one is built and
+reset with the episode's seed, and the role's :class:`WorkerTimeout` is raised for the caller to record.
+A fault inside the plug-in (any exception, ``sys.exit()``, even the process dying) comes back as the
+role's :class:`WorkerFault` with the plug-in's own traceback. Ctrl-C is the caller's: the worker ignores
+SIGINT and is killed when the caller stops.
+
+:class:`ProcessWorker` is the machinery; :class:`PolicyWorker` and ``GrounderWorker`` (grounding) name
+what they host (a :class:`WorkerRole`) and the calls they forward.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import signal
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from grasp_bench.errors import GraspBenchError, PolicyError
 
@@ -35,17 +41,37 @@ class PolicySpec:
         return make_policy(self.name, dict(self.options), checkpoint=Path(self.checkpoint) if self.checkpoint else None)
 
 
-class PolicyTimeout(Exception):
-    """A policy call ran past the time limit; the worker was replaced."""
+class WorkerTimeout(Exception):
+    """A call ran past the worker's time limit; the worker was replaced."""
 
 
-class PolicyFault(Exception):
-    """A policy call raised (or its process died) in the worker; ``type_name`` and ``remote_traceback``
-    are the policy's own."""
+class WorkerFault(Exception):
+    """A call raised (or the process died) in the worker; ``type_name`` and ``remote_traceback`` are the
+    plug-in's own."""
 
     def __init__(self, type_name: str, message: str, remote_traceback: str = ""):
         super().__init__(message)
         self.type_name, self.remote_traceback = type_name, remote_traceback
+
+
+class PolicyTimeout(WorkerTimeout):
+    """A policy call ran past ``--plan-timeout``."""
+
+
+class PolicyFault(WorkerFault):
+    """A policy call raised (or its process died) in the worker."""
+
+
+@dataclass(frozen=True)
+class WorkerRole:
+    """What a worker hosts, as its errors name it."""
+
+    noun: str
+    """The plug-in's kind in messages: "policy", "grounder"."""
+    limit_hint: str
+    """Where the user raises the limit, e.g. "--plan-timeout"."""
+    timeout: type[WorkerTimeout]
+    fault: type[WorkerFault]
 
 
 def _fault_reply(exc: BaseException) -> tuple:
@@ -53,95 +79,102 @@ def _fault_reply(exc: BaseException) -> tuple:
 
 
 def _serve(conn, factory) -> None:
-    """The worker's loop: build the policy, then answer (method, argument) requests until the pipe closes."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the runner handles Ctrl-C and then kills this process
+    """The worker's loop: build the plug-in, then answer (method, arguments) requests until the pipe closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller handles Ctrl-C and then kills this process
     try:
-        policy = factory()
-    except GraspBenchError as exc:  # a typed error (unknown policy, bad option) reaches the user unchanged
+        plugin = factory()
+    except GraspBenchError as exc:  # a typed error (unknown plug-in, bad option) reaches the user unchanged
         conn.send(("refused", exc))
         return
     except (Exception, SystemExit) as exc:
         conn.send(_fault_reply(exc))
         return
-    conn.send(("ready", bool(getattr(policy, "requires_privileged", False))))
+    conn.send(("ready", bool(getattr(plugin, "requires_privileged", False))))
     while True:
         try:
-            method, argument = conn.recv()
+            method, arguments = conn.recv()
         except (EOFError, OSError):
             return
         try:
-            reply = ("ok", getattr(policy, method)(argument))
+            reply = ("ok", getattr(plugin, method)(*arguments))
         except (Exception, SystemExit) as exc:
             reply = _fault_reply(exc)
         try:
             conn.send(reply)
-        except Exception as exc:  # noqa: BLE001 - a result that cannot be pickled is the policy's fault
+        except Exception as exc:  # noqa: BLE001 - a result that cannot be pickled is the plug-in's fault
             conn.send(_fault_reply(exc))
 
 
-class PolicyWorker:
-    """The policy behind a process boundary; quacks like a policy (``reset``, ``plan``,
-    ``requires_privileged``) with a time limit on every call."""
+class ProcessWorker:
+    """A plug-in behind a process boundary, with a time limit on every call; subclasses set ``role`` and
+    forward the plug-in's calls through ``_call``. ``requires_privileged`` is the plug-in's own."""
 
-    def __init__(self, factory, timeout_s: float, name: str | None = None):
+    role: ClassVar[WorkerRole]
+
+    def __init__(self, factory, timeout_s: float, name: str | None = None, build_timeout_s: float | None = None):
+        """``timeout_s``: the limit of each call (s); ``build_timeout_s``: of building the plug-in (s;
+        None: ``timeout_s``)."""
         self._factory, self.timeout_s = factory, float(timeout_s)
-        self.name = name or getattr(factory, "name", "policy")
+        self.build_timeout_s = self.timeout_s if build_timeout_s is None else float(build_timeout_s)
+        self.name = name or getattr(factory, "name", self.role.noun)
         self._process = self._conn = None
         self._seed = None
         self.requires_privileged = self._start()
 
     def _start(self) -> bool:
-        # spawn, not fork: the runner's process holds a physics client and torch state a fork would copy
+        # spawn, not fork: the caller's process holds a physics client and torch state a fork would copy
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
         self._process = context.Process(target=_serve, args=(child, self._factory), daemon=True)
         self._process.start()
         child.close()
+        noun = self.role.noun
         try:
-            kind, *payload = self._receive("building the policy")
-        except PolicyTimeout:
-            raise PolicyError(f"policy {self.name!r} took over {self.timeout_s:g} s to build; raise "
-                              f"--plan-timeout if it needs longer") from None
-        except PolicyFault as fault:
-            raise PolicyError(f"policy {self.name!r} could not be built: {fault.type_name}: {fault}") from None
+            kind, *payload = self._receive(f"building the {noun}", self.build_timeout_s)
+        except WorkerTimeout:
+            raise PolicyError(f"{noun} {self.name!r} took over {self.build_timeout_s:g} s to build; raise "
+                              f"{self.role.limit_hint} if it needs longer") from None
+        except WorkerFault as fault:
+            raise PolicyError(f"{noun} {self.name!r} could not be built: {fault.type_name}: {fault}") from None
         if kind == "refused":
             raise payload[0]
         return payload[0]
 
-    def _receive(self, doing: str):
-        """The worker's next reply within the time limit; PolicyTimeout / PolicyFault otherwise
-        (the worker is then stopped)."""
+    def _receive(self, doing: str, timeout_s: float | None = None):
+        """The worker's next reply within ``timeout_s`` (None: the call limit); the role's timeout or
+        fault otherwise (the worker is then stopped)."""
+        limit_s = self.timeout_s if timeout_s is None else timeout_s
         try:
-            ready = self._conn.poll(self.timeout_s)
+            ready = self._conn.poll(limit_s)
             reply = self._conn.recv() if ready else None
         except (EOFError, OSError):
             reply = None
             ready = True
         if reply is None:
             exitcode = self._stop(grace_s=0 if not ready else 1.0)
+            noun = self.role.noun
             if not ready:
-                raise PolicyTimeout(f"{doing} ran past the {self.timeout_s:g} s limit (--plan-timeout); "
-                                    "the policy's process was stopped and restarted")
-            raise PolicyFault("PolicyProcessDied", f"the policy's process died while {doing} (exit code {exitcode})")
+                raise self.role.timeout(f"{doing} ran past the {limit_s:g} s limit ({self.role.limit_hint}); "
+                                        f"the {noun}'s process was stopped and restarted")
+            raise self.role.fault(f"{noun.capitalize()}ProcessDied",
+                                  f"the {noun}'s process died while {doing} (exit code {exitcode})")
         if reply[0] == "fault":
-            raise PolicyFault(*reply[1:])
+            raise self.role.fault(*reply[1:])
         return reply
 
-    def _call(self, method: str, argument):
-        if self._process is None:  # stopped by a timeout or a crash: a fresh policy, at the episode's seed
+    def _call(self, method: str, *arguments):
+        if self._process is None:  # stopped by a timeout or a crash: a fresh plug-in, at the episode's seed
             self._start()
             if self._seed is not None and method != "reset":
-                self._conn.send(("reset", self._seed))
+                self._conn.send(("reset", (self._seed,)))
                 self._receive("reset()")
-        self._conn.send((method, argument))
+        self._conn.send((method, arguments))
         return self._receive(f"{method}()")[1]
 
-    def reset(self, seed: int) -> None:
+    def reset(self, seed: int | None) -> None:
+        """Reset the plug-in with ``seed`` (kept: a restarted worker is reset with it again)."""
         self._seed = seed
         self._call("reset", seed)
-
-    def plan(self, observation):
-        return self._call("plan", observation)
 
     def _stop(self, grace_s: float = 0) -> int | None:
         """Kill the worker (if any) after ``grace_s`` to exit by itself; its exit code."""
@@ -155,4 +188,16 @@ class PolicyWorker:
         return exitcode
 
     def close(self) -> None:
+        """Stop the worker's process (idempotent)."""
         self._stop()
+
+
+class PolicyWorker(ProcessWorker):
+    """The policy behind a process boundary; quacks like a policy (``reset``, ``plan``,
+    ``requires_privileged``) with ``--plan-timeout`` on every call."""
+
+    role = WorkerRole("policy", "--plan-timeout", PolicyTimeout, PolicyFault)
+
+    def plan(self, observation):
+        """The policy's ``plan(observation)``, within the time limit."""
+        return self._call("plan", observation)

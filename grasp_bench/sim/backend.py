@@ -131,16 +131,18 @@ class FloatingHand(Robot, Protocol):
 
 
 def contact_pieces(robot: Robot, index: int) -> list[tuple[object, float, int]]:
-    """(robot link id, normal force N, convex piece index) of every contact point between the robot and
-    scene object ``index``: the optional ``Robot.contact_pieces_with_object`` (the piece is the ``o``
+    """(robot link id or name, normal force N, convex piece index) of every contact point between the robot
+    and scene object ``index``: the optional ``Robot.contact_pieces_with_object`` (the piece is the ``o``
     group of the object's collision mesh the point lies on; ``scene.pieces``), which part judging needs.
-    A backend without it raises ConfigError naming the one that has it."""
+    Both built-in backends have it (PyBullet finds the piece from the point, SAPIEN reads PhysX's shape);
+    a robot without it raises ConfigError naming them."""
     method = getattr(robot, "contact_pieces_with_object", None)
     if method is None:
         from grasp_bench.errors import ConfigError
 
         raise ConfigError(f"{type(robot).__name__} does not report which convex piece a contact touches, which "
-                          "judging a part grasp needs; run the grounding suites with physics.backend=pybullet")
+                          "judging a part grasp needs; run the grounding suites with physics.backend=pybullet "
+                          "or physics.backend=sapien")
     return method(index)
 
 

@@ -183,3 +183,11 @@ class SapienFrankaHand:
     def contacts_with_object(self, index: int) -> list[tuple[str, float]]:
         """(link name, normal force N) of every touching point between the robot and object ``index``."""
         return self.world.contacts_between(self.link_names, self.world.object_name(index))
+
+    def contact_pieces_with_object(self, index: int) -> list[tuple[str, float, int]]:
+        """(link name, normal force N, convex piece) of every touching point with scene object ``index``;
+        the piece is the index of the ``o`` group of its collision mesh that the point is on. PhysX
+        reports it (each group is its own shape, ``SapienWorld.add_object``), so it needs no look-up;
+        tests/test_part_judging.py checks that it agrees with ``scene.pieces``' look-up from the
+        point, which the PyBullet hand uses."""
+        return [(link, force, piece) for link, force, piece, _ in self.world.contact_pieces_between(self.link_names, index)]

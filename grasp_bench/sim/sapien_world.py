@@ -16,7 +16,7 @@ from __future__ import annotations
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -124,12 +124,27 @@ def configure_physx(physics: PhysicsConfig) -> None:
     physx.set_shape_config(contact_offset=CONTACT_OFFSET_M, rest_offset=0.0)
 
 
+class _Touch(NamedTuple):
+    """One touching contact point of the last step, between bodies ``a`` and ``b`` (names)."""
+
+    a: str
+    b: str
+    force_n: float
+    position_world: np.ndarray
+    """(3,), m: the point PhysX reports."""
+    shape_a: object
+    shape_b: object
+
+
 @dataclass
 class _LoadedObject:
     index: int
     spec: ObjectSpec
     entity: object
     body: object  # PhysxRigidDynamicComponent
+    shapes: tuple
+    """Its collision shapes, piece k of the collision mesh as shape k (holding these wrappers keeps the
+    ones contacts report identical to them)."""
 
 
 class SapienWorld:
@@ -227,7 +242,7 @@ class SapienWorld:
         entity.set_pose(to_pose(self.sapien, T_world_object))
         self.scene.add_entity(entity)
         self._rest_offsets[name] = MESH_REST_OFFSET_M
-        self._objects[index] = _LoadedObject(index, spec, entity, body)
+        self._objects[index] = _LoadedObject(index, spec, entity, body, tuple(shapes))
         return body
 
     def remove_object(self, index: int) -> None:
@@ -287,29 +302,48 @@ class SapienWorld:
         self._read_contacts()
         self.system.unpack(state)
 
-    def _read_contacts(self) -> list[tuple[str, str, float]]:
-        """(body name, body name, normal force N) of every touching contact point of the last step."""
+    def _read_contacts(self) -> list[_Touch]:
+        """Every touching contact point of the last step."""
         if self._contacts is None:
             dt = self.physics.time_step_s
             points = []
             for contact in self.system.get_contacts():
                 a, b = (body.name for body in contact.bodies)
+                shape_a, shape_b = contact.shapes
                 rest = self._rest_offsets.get(a, 0.0) + self._rest_offsets.get(b, 0.0)
                 for point in contact.points:
                     force = abs(float(np.dot(point.impulse, point.normal))) / dt
                     if force > 0.0 or point.separation <= rest + TOUCH_TOLERANCE_M:
-                        points.append((a, b, force))
+                        points.append(_Touch(a, b, force, np.asarray(point.position, dtype=np.float64),
+                                             shape_a, shape_b))
             self._contacts = points
         return self._contacts
 
+    def _touches_between(self, names_a: set[str], name_b: str):
+        """(name in ``names_a``, the touch, the shape of ``name_b`` it is on) of every touching point between
+        those bodies and ``name_b``."""
+        for touch in self._read_contacts():
+            if touch.b == name_b and touch.a in names_a:
+                yield touch.a, touch, touch.shape_b
+            elif touch.a == name_b and touch.b in names_a:
+                yield touch.b, touch, touch.shape_a
+
     def contacts_between(self, names_a: set[str], name_b: str) -> list[tuple[str, float]]:
         """(name in ``names_a``, normal force N) of every touching point between those bodies and ``name_b``."""
+        return [(name, touch.force_n) for name, touch, _ in self._touches_between(names_a, name_b)]
+
+    def contact_pieces_between(self, names_a: set[str], index: int) -> list[tuple[str, float, int, np.ndarray]]:
+        """(name in ``names_a``, normal force N, convex piece, contact point in the object's body frame (3,),
+        m) of every touching point between those bodies and scene object ``index``. The piece is the one
+        PhysX reports: each ``o`` group of the collision mesh is its own shape (``add_object``)."""
+        obj = self._objects[index]
+        T_body_world = np.linalg.inv(self.object_pose(index))
         out = []
-        for a, b, force in self._read_contacts():
-            if b == name_b and a in names_a:
-                out.append((a, force))
-            elif a == name_b and b in names_a:
-                out.append((b, force))
+        for name, touch, shape in self._touches_between(names_a, obj.body.name):
+            piece = next((k for k, own in enumerate(obj.shapes) if own is shape), None)
+            if piece is None:  # would mean the wrappers were rebuilt: say so rather than guess a piece
+                raise RuntimeError(f"PhysX reported a contact on a shape that is none of object {index}'s pieces")
+            out.append((name, touch.force_n, piece, T_body_world[:3, :3] @ touch.position_world + T_body_world[:3, 3]))
         return out
 
     def object_name(self, index: int) -> str:
@@ -318,7 +352,8 @@ class SapienWorld:
 
     def objects_touching_table(self) -> set[int]:
         touching = set()
-        for a, b, _ in self._read_contacts():
+        for touch in self._read_contacts():
+            a, b = touch.a, touch.b
             other = b if a == TABLE_NAME else a if b == TABLE_NAME else None
             if other is not None and other.startswith(OBJECT_NAME_PREFIX):
                 index = int(other[len(OBJECT_NAME_PREFIX):])
