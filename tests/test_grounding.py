@@ -185,6 +185,13 @@ class _Garbage(_Raising):
         return GroundingResult(np.full(observation.depth.shape, 7, np.int64))
 
 
+class _RaisingOnReset(OracleGrounder):
+    name = "raising_on_reset"
+
+    def reset(self, seed):
+        raise RuntimeError("no GPU for the model")
+
+
 def _part_config(**grounding) -> RunConfig:
     return RunConfig(policy="antipodal", seeds=(0,), bench=resolve(suite="part-grounding"),
                      grounding=grounding or None)
@@ -196,22 +203,23 @@ def test_a_grounder_that_raises_or_returns_garbage_is_a_grounding_failure_and_th
     policy = make_policy("antipodal")
     rows = []
     try:
-        for grounder in (_Raising(), _Garbage(), OracleGrounder()):
+        for grounder in (_Raising(), _Garbage(), _RaisingOnReset(), OracleGrounder()):
             env.unwrapped.grounder = grounder  # as make_grounder would have built it
             rows += list(run_episode(env, policy, config, 2, 0))
     finally:
         env.close()
     attempts = [r for r in rows if r["kind"] == "attempt"]
     episodes = [r for r in rows if r["kind"] == "episode"]
-    assert len(attempts) == len(episodes) == 3
-    assert attempts[0]["outcome"] == attempts[1]["outcome"] == "grounding_failed"
+    assert len(attempts) == len(episodes) == 4
+    assert [a["outcome"] for a in attempts[:3]] == ["grounding_failed"] * 3
     assert "RuntimeError: model weights not found" in attempts[0]["detail"]
     assert "boolean" in attempts[1]["detail"]
-    assert attempts[2]["outcome"] != "grounding_failed"
-    assert [e["grounding_failed"] for e in episodes] == [True, True, False]
-    assert [e["attempts"] for e in episodes] == [0, 0, 1]  # failures are excluded from the denominator
+    assert attempts[2]["detail"] == "the grounder raised RuntimeError in reset(seed): no GPU for the model"
+    assert attempts[3]["outcome"] != "grounding_failed"
+    assert [e["grounding_failed"] for e in episodes] == [True, True, True, False]
+    assert [e["attempts"] for e in episodes] == [0, 0, 0, 1]  # failures are excluded from the denominator
     metrics = compute_metrics(rows)
-    assert metrics["grounding"]["grounding_failures"] == 2
+    assert metrics["grounding"]["grounding_failures"] == 3
     assert metrics["grounding"]["success_rate"]["denominator"] == 1
     assert metrics["success_rate"]["denominator"] == 1
 
