@@ -79,8 +79,12 @@ def test_a_hung_grounder_is_a_grounding_failure_naming_the_limit_and_the_next_tr
     try:  # as a registered grounder run with grounder_timeout_s would be built
         env.unwrapped.grounder = GrounderWorker(functools.partial(_HangsOnce, str(tmp_path / "hung")), LIMIT_S)
         rows = [row for seed in (0, 1) for row in run_episode(env, policy, config, 2, seed)]
+        restarted = env.unwrapped.grounder._process.pid
+        env.reset(seed=0, options={"scene": 2})
+        assert env.unwrapped.grounder._process.pid == restarted  # a new episode keeps the grounder's process
     finally:
         env.close()
+    assert env.unwrapped.grounder._process is None  # closing the env stops it
     attempts = [r for r in rows if r["kind"] == "attempt"]
     assert attempts[0]["outcome"] == "grounding_failed" and attempts[0]["failed_phase"] == "grounding"
     assert attempts[0]["detail"].startswith("the grounder timed out: ground() ran past the 1 s limit")

@@ -124,6 +124,7 @@ class GroundedGraspEnv(ClutterClearEnv):
         self._prompt = None
         self._scene_index = 0
         self._reset_failure: str | None = None  # why the grounder's reset failed this episode, if it did
+        self._resetting = False  # ClutterClearEnv.reset calls close() to drop the world: keep the grounder
 
     # -- episode set-up ----------------------------------------------------------------------------
     def _scene_spec_for(self, seed: int, options: dict):
@@ -137,7 +138,11 @@ class GroundedGraspEnv(ClutterClearEnv):
         return spec, seed_for_policy
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = super().reset(seed=seed, options=options)
+        self._resetting = True
+        try:
+            obs, info = super().reset(seed=seed, options=options)
+        finally:
+            self._resetting = False
         self._reset_failure = None
         try:
             self.grounder.reset(grounder_seed(self._episode_seed, self._scene_index))
@@ -284,8 +289,10 @@ class GroundedGraspEnv(ClutterClearEnv):
         return counts, EpisodeStatus(True, False, EndReason.TRIAL_DONE)
 
     def close(self) -> None:
-        close_grounder = getattr(getattr(self, "grounder", None), "close", None)  # a GrounderWorker's process
-        if close_grounder is not None:
+        """Drop the world and, unless called by ``reset`` (which drops only the world), stop the
+        grounder's process (a ``GrounderWorker``'s; idempotent)."""
+        close_grounder = getattr(getattr(self, "grounder", None), "close", None)
+        if close_grounder is not None and not getattr(self, "_resetting", False):
             close_grounder()
         super().close()
 
