@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 from grasp_bench.protocol.worker import ProcessWorker, WorkerFault, WorkerRole, WorkerTimeout
 
-__all__ = ["BUILD_TIMEOUT_MIN_S", "GROUNDER_TIMEOUT_HINT", "GrounderFault", "GrounderSpec", "GrounderTimeout", "GrounderWorker"]
+__all__ = ["BUILD_TIMEOUT_MIN_S", "GROUNDER_TIMEOUT_HINT", "GrounderFault", "GrounderSpec", "GrounderTimeout",
+           "GrounderWorker"]
 
 GROUNDER_TIMEOUT_HINT = "--grounder-timeout, env keyword grounder_timeout_s"
 """Where a user raises the grounder's limit: named by every timeout message."""

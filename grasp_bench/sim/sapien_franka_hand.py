@@ -190,4 +190,5 @@ class SapienFrankaHand:
         reports it (each group is its own shape, ``SapienWorld.add_object``), so it needs no look-up;
         tests/test_part_judging.py checks that it agrees with ``scene.pieces``' look-up from the
         point, which the PyBullet hand uses."""
-        return [(link, force, piece) for link, force, piece, _ in self.world.contact_pieces_between(self.link_names, index)]
+        touches = self.world.contact_pieces_between(self.link_names, index)
+        return [(link, force, piece) for link, force, piece, _ in touches]
