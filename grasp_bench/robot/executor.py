@@ -142,10 +142,17 @@ class GraspFilter:
         if self.kinematics is None:  # floating hand: anything above the table is reachable
             return [Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), T_tcp[i], T_pre[i], None, None)
                     for i in keep]
-        # Both hand orientations, grasp and pre-grasp, in one IK batch.
         variants = self._variants(keep, T_tcp, T_pre)
-        targets = np.stack([self.T_base_world @ v[1] for v in variants] + [self.T_base_world @ v[2] for v in variants])
-        ik = self.kinematics.ik(targets, seed=seed)
+        return self._solved(cleared, variants, self.kinematics.ik(self._targets(variants), seed=seed))
+
+    def _targets(self, variants: list) -> np.ndarray:
+        """The IK batch of ``variants`` (base frame): every grasp pose, then every pre-grasp pose."""
+        return np.stack([self.T_base_world @ v[1] for v in variants] + [self.T_base_world @ v[2] for v in variants])
+
+    @staticmethod
+    def _solved(cleared, variants: list, ik) -> list[Candidate]:
+        """The candidates of ``variants`` whose grasp and pre-grasp ``ik`` solved, in rank order."""
+        ranked, world, widths = cleared[:3]
         m = len(variants)
         out: list[Candidate] = []
         done: set[int] = set()
@@ -165,7 +172,8 @@ class GraspFilter:
         is solved from the seed configuration alone first (its first round, the same computation, so
         the same answers; a target solved there keeps its answer in the full solve). When every
         examined grasp has a hand orientation solved there and the best grasp's unflipped pair is
-        among them, that is the answer; otherwise the full solve runs. Exact, but the first round of
+        among them, that is the answer; otherwise the full solve runs, continued from that first
+        round rather than solving it twice. Exact, but the first round of
         all 4 x N targets is most of the IK time: it saves ~7 % of the filter.
         ``count_all=False``: only the best grasp's unflipped pair is solved (2 targets); when both
         converge to the solver's own tolerance (an answer that does not depend on the rest of the
@@ -192,12 +200,13 @@ class GraspFilter:
             found = self.candidates(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m, seed=seed)
             return (found[0] if found else None), len(found)
         variants = self._variants(keep, T_tcp, T_pre)
-        targets = np.stack([self.T_base_world @ v[1] for v in variants] + [self.T_base_world @ v[2] for v in variants])
+        targets = self._targets(variants)
         first = self.kinematics.ik(targets, seed=seed, seed_only=True)
         m = len(variants)
         pair_solved = (first.success[:m] & first.success[m:]).reshape(-1, 2)  # (grasps, [unflipped, flipped])
         if not (pair_solved[0, 0] and pair_solved.any(axis=1).all()):
-            found = self.candidates(grasps, T_world_camera, fingertip_below_tcp_m, max_width_m, seed=seed)
+            # candidates()' full solve, continued from the first round just solved, not redone.
+            found = self._solved(cleared, variants, self.kinematics.ik(targets, seed=seed, first_round=first))
             return (found[0] if found else None), len(found)
         i, Tg, Tp = variants[0]
         return Candidate(int(ranked[i]), float(widths[i]), float(world.widths[i]), Tg, Tp, first.q[0], first.q[m]), len(keep)

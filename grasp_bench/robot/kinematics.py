@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytorch_kinematics as pk
 import torch
+from pytorch_kinematics.transforms.rotation_conversions import axis_and_angle_to_matrix_44
 
 from grasp_bench.errors import ConfigError, RobotDescriptionError
 from grasp_bench.robot.description import RobotDescription
@@ -77,6 +78,47 @@ def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
     return default if text is None else tuple(float(v) for v in text.split())
 
 
+class _SerialRevoluteChain(pk.SerialChain):
+    """pytorch-kinematics' serial chain with a leaner forward kinematics for chains of revolute and
+    fixed joints whose frames are numbered root to tip (the FR3 arm).
+
+    pk's ``_fk_impl`` walks the kinematic tree level by level, gathering parents and scattering
+    results with index tensors, and multiplies every fixed frame's offset by an identity: small torch
+    ops whose overhead costs more than the 4x4 products themselves at IK batch sizes (~100 targets).
+    Here each frame's pose is one product with its predecessor's. The arithmetic is pk's own (its
+    joint rotations, the same ``static offset @ rotation`` and ``parent @ local`` products, each a
+    (B, 4, 4) batched product), so the poses are bit-identical to pk's (tests/test_kinematics_fast.py)
+    and so are the IK answers computed from them. A fixed frame's local transform is its static offset
+    itself: pk's ``offset @ identity`` equals it exactly (x * 1 and x + 0 are exact), up to the sign
+    of zeros, which no later product can see. Any other chain, or a ``q`` that needs gradients,
+    takes pk's own path.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        levels = [level.tolist() for level in self._bfs_levels]
+        parents = self._direct_parent_idx.tolist()
+        self._serial_fast = (not self._has_prismatic and levels == [[f] for f in range(self._num_frames)]
+                             and parents == [-1] + list(range(self._num_frames - 1)))
+        types = self.joint_type_indices.tolist()
+        self._revolute_frames = [f for f in range(self._num_frames) if types[f] == 1]
+        self._revolute_joints = self._joint_indices_clamped[self._revolute_frames]
+
+    def forward_kinematics_tensor(self, th: torch.Tensor, analytical_grad: bool = True) -> torch.Tensor:
+        """(num_frames, B, 4, 4) base-frame poses of every frame for joint angles ``th`` (B, 7) in rad."""
+        if not self._serial_fast or th.requires_grad or not self._revolute_frames:
+            return super().forward_kinematics_tensor(th, analytical_grad)
+        B = th.shape[0]
+        rotations = axis_and_angle_to_matrix_44(self.axes.unsqueeze(0).expand(B, -1, -1), th)
+        offsets = self._static_offsets
+        revolute = offsets[self._revolute_frames].unsqueeze(1) @ rotations[:, self._revolute_joints].permute(1, 0, 2, 3)
+        local = {f: revolute[k] for k, f in enumerate(self._revolute_frames)}
+        world = [local[0] if 0 in local else offsets[0].expand(B, 4, 4)]
+        for f in range(1, self._num_frames):
+            world.append(world[-1] @ (local[f] if f in local else offsets[f].expand(B, 4, 4)))
+        return torch.stack(world)
+
+
 def _build_chain(urdf_text: str, base_link: str, tip_link: str, dtype: torch.dtype) -> pk.SerialChain:
     """The serial chain base_link -> tip_link, with joint offsets computed in float64.
 
@@ -115,7 +157,7 @@ def _build_chain(urdf_text: str, base_link: str, tip_link: str, dtype: torch.dty
         frame = pk.Frame(child, link=pk.Link(child), joint=pk_joint)
         parent.add_child(frame)
         parent = frame
-    return pk.SerialChain(pk.Chain(base, dtype=dtype), tip_link, dtype=dtype)
+    return _SerialRevoluteChain(pk.Chain(base, dtype=dtype), tip_link, dtype=dtype)
 
 
 def _rotation_angle(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
@@ -206,13 +248,17 @@ class FR3Kinematics:
         return torch.clamp(solution.solutions, self._lower, self._upper)
 
     def ik(self, targets: np.ndarray, q_seed: np.ndarray | None = None, seed: int = 0,
-           pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2, seed_only: bool = False) -> IKResult:
+           pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2, seed_only: bool = False,
+           first_round: IKResult | None = None) -> IKResult:
         """Joint angles that put the TCP at ``targets`` ((4, 4) or (B, 4, 4) ``T_base_tcp``).
 
         ``q_seed`` ((7,) or (B, 7), default the ready pose) is tried first; among the restarts that
         succeed, the one closest to it in joint space is returned. ``seed`` drives the restarts.
         ``seed_only``: run the first round alone (from ``q_seed``, no random restarts): the answers of
         the targets it solves are those of the full call, which never revisits a solved target.
+        ``first_round``: what a ``seed_only`` call with these very arguments returned; the full call
+        then starts after its first round (which draws no random numbers), with the same answers as
+        a full call from scratch, instead of solving that round again.
         """
         T = np.asarray(targets, dtype=np.float64)
         T = T.reshape(1, 4, 4) if T.shape == (4, 4) else T
@@ -239,12 +285,23 @@ class FR3Kinematics:
             return pos / pos_tol_m + rot / rot_tol_rad
 
         gen = torch.Generator(device="cpu").manual_seed(int(seed))
-        q_best = q0.clone()
-        pos_best, rot_best = self._errors(q0, target)
-        ok_best = torch.zeros(B, dtype=torch.bool)
-        todo = torch.arange(B)
+        rounds = _ROUNDS[:1] if seed_only else _ROUNDS
+        if first_round is None:
+            q_best = q0.clone()
+            pos_best, rot_best = self._errors(q0, target)
+            ok_best = torch.zeros(B, dtype=torch.bool)
+            todo = torch.arange(B)
+        else:
+            if first_round.q.shape != (B, 7):
+                raise ConfigError(f"first_round has {first_round.q.shape[0]} rows for {B} targets.")
+            q_best = torch.as_tensor(first_round.q, dtype=self.dtype).clone()
+            pos_best = torch.as_tensor(first_round.pos_error_m, dtype=self.dtype).clone()
+            rot_best = torch.as_tensor(first_round.rot_error_rad, dtype=self.dtype).clone()
+            ok_best = torch.as_tensor(first_round.success).clone()
+            todo = torch.nonzero(~ok_best).flatten()
+            rounds = rounds[1:]
         with torch.no_grad():
-            for n_random, iterations, stop_stalled in _ROUNDS[:1] if seed_only else _ROUNDS:
+            for n_random, iterations, stop_stalled in rounds:
                 if todo.numel() == 0:
                     break
                 n = todo.numel()
