@@ -10,7 +10,7 @@ import torch
 
 from grasp_bench.errors import ConfigError
 from grasp_bench.robot.description import load_fr3
-from grasp_bench.robot.kinematics import FR3Kinematics, IKResult
+from grasp_bench.robot.kinematics import FR3Kinematics, IKResult, _solve_active_rows
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +84,23 @@ def test_continuing_from_the_first_round_gives_the_full_answers(kin):
     _assert_same(kin.ik(targets, seed=5, first_round=first), full)
     with pytest.raises(ConfigError):
         kin.ik(targets[:3], seed=5, first_round=first)
+
+
+@pytest.mark.parametrize("restarts, iterations, stop_stalled", [(1, 40, True), (7, 60, False), (3, 30, True)])
+def test_stepping_only_unconverged_rows_gives_pytorch_kinematics_solutions(kin, restarts, iterations, stop_stalled):
+    targets = torch.as_tensor(_targets(kin))
+    n = targets.shape[0]
+    gen = torch.Generator().manual_seed(restarts)
+    starts = kin._lower + (kin._upper - kin._lower) * torch.rand((n, restarts, 7), generator=gen, dtype=torch.float64)
+    solver = pk.PseudoInverseIK(
+        kin._chain, retry_configs=starts[0], joint_limits=kin._joint_limits, pos_tolerance=1e-6, rot_tolerance=1e-5,
+        max_iterations=iterations, early_stopping_any_converged=True,
+        early_stopping_no_improvement="all" if stop_stalled else None, enforce_joint_limits=False,
+        clamp_to_limits=True)
+    solver.initial_config = starts.reshape(n * restarts, 7)
+    reference = solver.solve(pk.Transform3d(matrix=targets, dtype=torch.float64)).solutions.reshape(n * restarts, 7)
+    ours = _solve_active_rows(solver, starts.reshape(n * restarts, 7).clone(), targets)
+    assert torch.equal(ours, reference)
+    solver.line_search = pk.BacktrackingLineSearch()
+    with pytest.raises(ValueError):
+        _solve_active_rows(solver, starts.reshape(n * restarts, 7).clone(), targets)

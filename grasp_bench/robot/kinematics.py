@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytorch_kinematics as pk
 import torch
-from pytorch_kinematics.transforms.rotation_conversions import axis_and_angle_to_matrix_44
+from pytorch_kinematics.ik import _ik_step_kernel
+from pytorch_kinematics.transforms.rotation_conversions import axis_and_angle_to_matrix_44, matrix_to_quaternion
 
 from grasp_bench.errors import ConfigError, RobotDescriptionError
 from grasp_bench.robot.description import RobotDescription
@@ -160,6 +161,70 @@ def _build_chain(urdf_text: str, base_link: str, tip_link: str, dtype: torch.dty
     return _SerialRevoluteChain(pk.Chain(base, dtype=dtype), tip_link, dtype=dtype)
 
 
+def _solve_active_rows(solver: pk.PseudoInverseIK, q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """``solver.solve`` (pk's ``PseudoInverseIK``, run with ``early_stopping_any_converged``, a float
+    ``lr`` and no line search) that steps only the restarts that have not yet converged.
+
+    ``q``: (n * R, 7) starts, R consecutive rows per target; ``target``: (n, 4, 4). Returns pk's
+    ``solutions`` (n * R, 7), bit for bit. pk steps every row of the batch until the last target
+    stops, and then keeps only each row's first converged iterate ("sticky" convergence), so the
+    steps of converged rows are wasted: ~55 % of a filter batch's row-iterations. Each row's
+    arithmetic is pk's own kernels (the Jacobian, ``_ik_step_kernel``, the clamped step), which act
+    row by row, so leaving rows out changes no other row (tests/test_kinematics_fast.py compares
+    with ``solver.solve``). What pk's bookkeeping decides is kept: a target stops when one of its
+    restarts converges or, with ``early_stopping_no_improvement="all"``, when all of its restarts
+    went ``patience`` steps without a new smallest error; the batch stops when no target is left or
+    at ``max_iterations``; a row that never converged returns its last iterate. pk's final error
+    check is skipped: it only copies that last iterate into the unconverged rows.
+    """
+    n = target.shape[0]
+    R = q.shape[0] // n
+    chain = solver.chain
+    problem = torch.arange(n).repeat_interleave(R)
+    target_pos, target_wxyz = target[:, :3, 3], matrix_to_quaternion(target[:, :3, :3])
+    solutions = q.clone()
+    converged = torch.zeros(n * R, dtype=torch.bool)
+    remaining = torch.ones(n, dtype=torch.bool)
+    stall = solver.early_stopping_no_improvement
+    if (stall not in (None, "all") or not solver.early_stopping_any_converged or solver.line_search is not None
+            or not isinstance(solver.lr, float) or solver.enforce_joint_limits):
+        raise ValueError("_solve_active_rows reproduces PseudoInverseIK only with early_stopping_any_converged, "
+                         "early_stopping_no_improvement None or 'all', a float lr, no line search and "
+                         "enforce_joint_limits=False")
+    err_min = counter = None
+    for _ in range(solver.max_iterations):
+        if not remaining.any():
+            break
+        rows = torch.nonzero(~converged).flatten()
+        of = problem[rows]
+        q_a = q[rows]
+        J, m = chain.jacobian_tensor(q_a, True)
+        dq, dx = _ik_step_kernel(m, target_pos[of], target_wxyz[of], J, solver._reg_matrix, 1, solver.lm_damping,
+                                 solver._task_weight)
+        err = dx.squeeze(2)
+        now = (err[..., :3].norm(dim=-1) < solver.pos_tolerance) & (err[..., 3:].norm(dim=-1) < solver.rot_tolerance)
+        solutions[rows] = q_a
+        converged[rows[now]] = True
+        remaining[of[now]] = False
+        if stall == "all":
+            size = err.norm(dim=-1)
+            if err_min is None:
+                err_min, counter = torch.zeros(n * R, dtype=size.dtype), torch.zeros(n * R, dtype=size.dtype)
+                err_min[rows] = size
+            else:
+                improved = size < err_min[rows]
+                err_min[rows] = torch.where(improved, size, err_min[rows])
+                counter[rows] = torch.where(improved, torch.zeros_like(size), counter[rows] + 1)
+            remaining[of[counter[rows] > solver.early_stopping_no_improvement_patience]] = False
+        q_a = q_a.add(dq.squeeze(2), alpha=solver.lr)
+        if solver.clamp_to_limits:
+            q_a = torch.clamp(q_a, chain.low, chain.high)
+        q[rows] = q_a
+    rows = torch.nonzero(~converged).flatten()
+    solutions[rows] = q[rows]
+    return solutions
+
+
 def _rotation_angle(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
     """Geodesic angle between rotation matrices (..., 3, 3); atan2 keeps it accurate near 0 and pi."""
     R = R_a.transpose(-1, -2) @ R_b
@@ -243,9 +308,9 @@ class FR3Kinematics:
             early_stopping_any_converged=True, early_stopping_no_improvement="all" if stop_stalled else None,
             # Projected steps instead of pk's post-hoc wrap-clamp-refine (10 extra iterations per call).
             enforce_joint_limits=False, clamp_to_limits=True)
-        solver.initial_config = starts.reshape(n * R, 7)  # per-target starts
-        solution = solver.solve(pk.Transform3d(matrix=target, dtype=self.dtype))
-        return torch.clamp(solution.solutions, self._lower, self._upper)
+        solutions = _solve_active_rows(solver, starts.reshape(n * R, 7).clone(),
+                                       pk.Transform3d(matrix=target, dtype=self.dtype).get_matrix())
+        return torch.clamp(solutions.view(n, R, 7), self._lower, self._upper)
 
     def ik(self, targets: np.ndarray, q_seed: np.ndarray | None = None, seed: int = 0,
            pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2, seed_only: bool = False,
