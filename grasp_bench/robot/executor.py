@@ -232,12 +232,12 @@ class ArmMotion:
         result = self.kinematics.ik(self.T_base_world @ T, q_seed=self.robot.arm_q())
         return result.q if result.success.all() else None
 
-    def start(self):
-        return self.robot.arm_q()
+    def path(self, plan):
+        """The joint path (n + 1 x 7, rad) from the current configuration through the waypoints."""
+        return np.vstack([self.robot.arm_q(), plan])
 
-    def command(self, plan_start, plan, s: float) -> None:
-        """Command the point at fraction ``s`` in [0, 1] of the path start -> waypoints."""
-        path = np.vstack([plan_start, plan])
+    def command(self, path, s: float) -> None:
+        """Command the point at fraction ``s`` in [0, 1] of ``path``."""
         x = s * (len(path) - 1)
         i = min(int(np.floor(x)), len(path) - 2)
         self.robot.command_arm(path[i] + (x - i) * (path[i + 1] - path[i]))
@@ -258,11 +258,13 @@ class HandMotion:
     def plan_line(self, T_from: np.ndarray, T_to: np.ndarray, n: int):
         return (T_from.copy(), T_to.copy())
 
-    def start(self):
-        return None
+    def path(self, plan):
+        """The TCP line (from, to), world frame: the plan itself."""
+        return plan
 
-    def command(self, plan_start, plan, s: float) -> None:
-        T_from, T_to = plan
+    def command(self, path, s: float) -> None:
+        """Carry the TCP to fraction ``s`` in [0, 1] of the line ``path``."""
+        T_from, T_to = path
         T = T_to.copy()
         T[:3, 3] = T_from[:3, 3] + s * (T_to[:3, 3] - T_from[:3, 3])
         self.robot.command_tcp(T)
@@ -325,10 +327,10 @@ class GraspExecutor:
 
     def _follow(self, plan, duration_s: float, watch_collisions: bool, phase: str) -> bool:
         """Track a planned line over ``duration_s``, then settle 0.1 s; False on a collision."""
-        start = self.motion.start()
+        path = self.motion.path(plan)  # built once, not at every step
         steps = max(1, int(round(duration_s / self.dt)))
         for k in range(1, steps + 1):
-            self.motion.command(start, plan, k / steps)
+            self.motion.command(path, k / steps)
             self.world.step()
             if self.observer is not None:
                 self.observer(phase)

@@ -287,7 +287,7 @@ class FR3Kinematics:
     def fk(self, q: np.ndarray) -> np.ndarray:
         """``T_base_tcp`` for joint angles ``q`` (rad): (7,) -> (4, 4), (B, 7) -> (B, 4, 4)."""
         qt, single = self._as_q(q, "q")
-        with torch.no_grad():
+        with torch.inference_mode():
             T = self._fk(qt).numpy().astype(np.float64)
         return T[0] if single else T
 
@@ -365,7 +365,10 @@ class FR3Kinematics:
             ok_best = torch.as_tensor(first_round.success).clone()
             todo = torch.nonzero(~ok_best).flatten()
             rounds = rounds[1:]
-        with torch.no_grad():
+        # inference_mode, not no_grad: the same kernels, but each op skips the autograd and view /
+        # version tracking that no_grad still passes through: ~20 % of a solve made of hundreds of
+        # tiny ops (the 94 IK calls of an antipodal delicate seed-0 run, replayed).
+        with torch.inference_mode():
             for n_random, iterations, stop_stalled in rounds:
                 if todo.numel() == 0:
                     break

@@ -69,7 +69,7 @@ class PyBulletRobot(PyBulletFrankaHand):
             # as seven setJointMotorControl2 calls (target velocity 0, the same gains and forces).
             c.setJointMotorControlArray(
                 self.body_id, self.arm_joint_ids, pybullet.POSITION_CONTROL,
-                targetPositions=[float(v) for v in q], forces=self._arm_forces,
+                targetPositions=np.asarray(q, dtype=float).tolist(), forces=self._arm_forces,
                 positionGains=self._arm_position_gains, velocityGains=self._arm_velocity_gains)
             return
         for i, (jid, value) in enumerate(zip(self.arm_joint_ids, q)):  # per-joint speed caps: no array form
