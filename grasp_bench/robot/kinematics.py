@@ -20,7 +20,7 @@ import numpy as np
 import pytorch_kinematics as pk
 import torch
 from pytorch_kinematics.ik import _ik_step_kernel
-from pytorch_kinematics.transforms.rotation_conversions import axis_and_angle_to_matrix_44, matrix_to_quaternion
+from pytorch_kinematics.transforms.rotation_conversions import matrix_to_quaternion
 
 from grasp_bench.errors import ConfigError, RobotDescriptionError
 from grasp_bench.robot.description import RobotDescription
@@ -80,41 +80,52 @@ def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
 
 
 class _SerialRevoluteChain(pk.SerialChain):
-    """pytorch-kinematics' serial chain with a leaner forward kinematics for chains of revolute and
-    fixed joints whose frames are numbered root to tip (the FR3 arm).
+    """pytorch-kinematics' serial chain with a leaner forward kinematics for chains of fixed joints
+    and revolute joints about their frame's z axis, numbered root to tip (the FR3 arm).
 
-    pk's ``_fk_impl`` walks the kinematic tree level by level, gathering parents and scattering
-    results with index tensors, and multiplies every fixed frame's offset by an identity: small torch
-    ops whose overhead costs more than the 4x4 products themselves at IK batch sizes (~100 targets).
-    Here each frame's pose is one product with its predecessor's. The arithmetic is pk's own (its
-    joint rotations, the same ``static offset @ rotation`` and ``parent @ local`` products, each a
-    (B, 4, 4) batched product), so the poses are bit-identical to pk's (tests/test_kinematics_fast.py)
-    and so are the IK answers computed from them. A fixed frame's local transform is its static offset
-    itself: pk's ``offset @ identity`` equals it exactly (x * 1 and x + 0 are exact), up to the sign
-    of zeros, which no later product can see. Any other chain, or a ``q`` that needs gradients,
-    takes pk's own path.
+    pk's ``_fk_impl`` builds each joint's 4x4 rotation from a general axis (~40 small ops), takes
+    ``static offset @ rotation`` and walks the tree level by level, gathering parents and scattering
+    results with index tensors, multiplying every fixed frame's offset by an identity. At IK batch
+    sizes (~100 targets) those ops' overhead costs more than the arithmetic. Here each frame's pose is
+    one product with its predecessor's, and a z-axis joint's ``offset @ Rz(q)`` is written out: its
+    columns are ``S0 c + S1 s``, ``S1 c - S0 s``, ``S2 (c + (1 - c))`` and ``S3`` (S: the offset's
+    columns), exactly the sums pk's 4x4 product forms from its rotation entries (c, -s, s, c,
+    c + (1 - c) and exact zeros and ones; adding a product with a zero changes no sum). A fixed
+    frame's local transform is its static offset itself, as ``offset @ identity`` is exactly. The
+    results differ from pk's at most in the sign of a zero, which no later 4x4 product can see, so the
+    poses are bit-identical to pk's (tests/test_kinematics_fast.py) and so are the IK answers
+    computed from them. Any other chain, or a ``q`` that needs gradients, takes pk's own path.
     """
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         levels = [level.tolist() for level in self._bfs_levels]
         parents = self._direct_parent_idx.tolist()
-        self._serial_fast = (not self._has_prismatic and levels == [[f] for f in range(self._num_frames)]
-                             and parents == [-1] + list(range(self._num_frames - 1)))
         types = self.joint_type_indices.tolist()
         self._revolute_frames = [f for f in range(self._num_frames) if types[f] == 1]
         self._revolute_joints = self._joint_indices_clamped[self._revolute_frames]
+        z = torch.zeros_like(self.axes)
+        z[:, 2] = 1.0
+        self._serial_fast = (not self._has_prismatic and bool(self._revolute_frames) and 0 not in self._revolute_frames
+                             and levels == [[f] for f in range(self._num_frames)]
+                             and parents == [-1] + list(range(self._num_frames - 1)) and torch.equal(self.axes, z))
+        # (n_revolute, 1, 4, 4): the static offsets of the revolute frames, broadcast over the batch.
+        self._revolute_offsets = self._static_offsets[self._revolute_frames].unsqueeze(1)
 
     def forward_kinematics_tensor(self, th: torch.Tensor, analytical_grad: bool = True) -> torch.Tensor:
         """(num_frames, B, 4, 4) base-frame poses of every frame for joint angles ``th`` (B, 7) in rad."""
-        if not self._serial_fast or th.requires_grad or not self._revolute_frames:
+        if not self._serial_fast or th.requires_grad:
             return super().forward_kinematics_tensor(th, analytical_grad)
         B = th.shape[0]
-        rotations = axis_and_angle_to_matrix_44(self.axes.unsqueeze(0).expand(B, -1, -1), th)
-        offsets = self._static_offsets
-        revolute = offsets[self._revolute_frames].unsqueeze(1) @ rotations[:, self._revolute_joints].permute(1, 0, 2, 3)
+        c, s = torch.cos(th), torch.sin(th)  # on th itself, as pk takes them (the same kernels, the same bits)
+        c22 = c + (1 - c)
+        c, s, c22 = (t[:, self._revolute_joints].T.unsqueeze(-1) for t in (c, s, c22))  # (n_revolute, B, 1)
+        S = self._revolute_offsets
+        revolute = torch.stack([S[..., 0] * c + S[..., 1] * s, S[..., 1] * c - S[..., 0] * s, S[..., 2] * c22,
+                                S[..., 3].expand(-1, B, -1)], dim=-1)
         local = {f: revolute[k] for k, f in enumerate(self._revolute_frames)}
-        world = [local[0] if 0 in local else offsets[0].expand(B, 4, 4)]
+        offsets = self._static_offsets
+        world = [offsets[0].expand(B, 4, 4)]
         for f in range(1, self._num_frames):
             world.append(world[-1] @ (local[f] if f in local else offsets[f].expand(B, 4, 4)))
         return torch.stack(world)
