@@ -7,8 +7,9 @@ the whole delicate suite for one policy, this tree against an earlier commit in 
 Per attempt: the executor's wall time (filter + IK + simulated approach/close/lift/hold, then the
 retreat and settle), without the policy and the camera. Its physics floor is the time spent inside
 ``stepSimulation`` for those very steps (the same bodies, contacts and step count), timed call by call
-in the same run, so ``attempt / floor`` is the overhead of everything else. Issue 15's targets: <= 1.3x
-the floor with the arm, <= 1.2x floating.
+in the same run, so ``attempt / floor`` is the overhead of everything else, and the time inside
+``FR3Kinematics.ik`` is reported as a share of the attempt and of that overhead. Issue 15's targets:
+<= 1.3x the floor with the arm, <= 1.2x floating.
 Suite: ``grasp-bench evaluate`` as a user runs it (a fresh process: imports, scene builds, the policy's
 worker, every camera frame), alternating a checkout of ``--before`` (``git archive``) and this tree,
 ``--rounds`` times each, so both see the same machine load. Issue 15's target: the delicate suite for
@@ -40,11 +41,20 @@ def attempt_floor(policy_name: str, seeds: tuple[int, ...], mode: str) -> dict:
     from grasp_bench.policies.registry import make_policy
     from grasp_bench.protocol.runner import RunConfig, run_suite
     from grasp_bench.robot.executor import GraspExecutor
+    from grasp_bench.robot.kinematics import FR3Kinematics
     from grasp_bench.sim.pybullet_world import PyBulletWorld
 
-    state = {"inside": False, "physics_s": 0.0, "steps": 0}
+    state = {"inside": False, "physics_s": 0.0, "steps": 0, "ik_s": 0.0}
     attempts: list[dict] = []
     step, execute, retreat = PyBulletWorld.step, GraspExecutor.execute, GraspExecutor.retreat
+    ik = FR3Kinematics.ik
+
+    def timed_ik(self, *args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return ik(self, *args, **kwargs)
+        finally:
+            state["ik_s"] += time.perf_counter() - t
 
     def timed_step(self, n: int = 1) -> None:
         if not state["inside"]:
@@ -59,32 +69,38 @@ def attempt_floor(policy_name: str, seeds: tuple[int, ...], mode: str) -> dict:
     def timed(method, last: bool):
         def wrapper(self, *args, **kwargs):
             if not last:
-                state.update(inside=True, physics_s=0.0, steps=0, t0=time.perf_counter())
+                state.update(inside=True, physics_s=0.0, steps=0, ik_s=0.0, t0=time.perf_counter())
             try:
                 return method(self, *args, **kwargs)
             finally:
                 if last and state["inside"]:
                     attempts.append({"wall_s": time.perf_counter() - state["t0"], "physics_s": state["physics_s"],
-                                     "steps": state["steps"]})
+                                     "steps": state["steps"], "ik_s": state["ik_s"]})
                     state["inside"] = False
         return wrapper
 
     PyBulletWorld.step = timed_step
     GraspExecutor.execute = timed(execute, last=False)
     GraspExecutor.retreat = timed(retreat, last=True)
+    FR3Kinematics.ik = timed_ik
     try:
         with tempfile.TemporaryDirectory() as tmp:
             run_suite(make_policy(policy_name), RunConfig(policy=policy_name, seeds=seeds,
                                                           bench=resolve(executor_mode=mode)), Path(tmp))
     finally:
         PyBulletWorld.step, GraspExecutor.execute, GraspExecutor.retreat = step, execute, retreat
+        FR3Kinematics.ik = ik
     moved = [a for a in attempts if a["steps"] > 0]  # "no grasp" attempts never simulate
     wall = sum(a["wall_s"] for a in moved)
     physics = sum(a["physics_s"] for a in moved)
+    ik_s = sum(a["ik_s"] for a in moved)
+    # Shares of the same attempts' wall time, which a loaded machine moves far less than seconds.
     return {"attempts": len(moved), "attempt_s_mean": round(wall / len(moved), 4),
             "floor_s_mean": round(physics / len(moved), 4), "steps_mean": round(statistics.fmean(a["steps"] for a in moved), 1),
             "ratio_to_floor": round(wall / physics, 3),
-            "ratio_to_floor_median": round(statistics.median(a["wall_s"] / a["physics_s"] for a in moved), 3)}
+            "ratio_to_floor_median": round(statistics.median(a["wall_s"] / a["physics_s"] for a in moved), 3),
+            "ik_s_mean": round(ik_s / len(moved), 4), "ik_share_of_attempt": round(ik_s / wall, 3),
+            "ik_share_of_overhead": round(ik_s / (wall - physics), 3)}
 
 
 def suite_time(tree: Path, policy: str, seeds: list[int]) -> float:
@@ -113,7 +129,9 @@ def main() -> None:
     for mode in ("arm", "floating"):
         m = result["modes"][mode] = attempt_floor(args.policy, tuple(args.seeds), mode)
         print(f"{mode:8s}: {m['attempts']} attempts, {m['attempt_s_mean']:.3f} s each vs a {m['floor_s_mean']:.3f} s "
-              f"physics floor ({m['steps_mean']:.0f} steps): {m['ratio_to_floor']:.2f}x")
+              f"physics floor ({m['steps_mean']:.0f} steps): {m['ratio_to_floor']:.2f}x; IK "
+              f"{100 * m['ik_share_of_attempt']:.0f} % of the attempt, {100 * m['ik_share_of_overhead']:.0f} % of the "
+              "time outside physics")
     with tempfile.TemporaryDirectory() as tmp:
         before = Path(tmp) / "before"
         before.mkdir()
