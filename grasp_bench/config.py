@@ -21,7 +21,7 @@ from grasp_bench.errors import ConfigError
 from grasp_bench.robot.config import ExecutorConfig
 from grasp_bench.sensors.intrinsics import sensor_model_preset
 from grasp_bench.sensors.mount import TripodMount
-from grasp_bench.sensors.noise import D435NoiseParams, check_tier
+from grasp_bench.sensors.noise import D435NoiseParams, check_sensor_tier, check_tier_backend
 from grasp_bench.sim.config import PhysicsConfig
 
 __all__ = ["SHORTHANDS", "BenchConfig", "ProtocolConfig", "SceneConfig", "SensorConfig", "flatten",
@@ -53,7 +53,8 @@ class SensorConfig:
     """The D435 model: image preset, noise tier and its parameters, and where the tripod stands."""
 
     noise: str = "fast"
-    """Sensor noise tier ("ideal", "fast")."""
+    """Sensor noise tier (``noise.SENSOR_TIERS``: "ideal", "fast", ..., "stereo"; "sapien_stereo" needs
+    physics.backend=sapien and a GPU)."""
     camera: str = "d435_848x480"
     """Intrinsics preset ("d435_848x480", "graspnet_1280x720")."""
     noise_params: D435NoiseParams = field(default_factory=D435NoiseParams)
@@ -62,7 +63,7 @@ class SensorConfig:
     """Camera position and look-at target, world metres."""
 
     def __post_init__(self) -> None:
-        check_tier(self.noise)
+        check_sensor_tier(self.noise)
         sensor_model_preset(self.camera)  # raises ConfigError naming the presets
 
 
@@ -93,6 +94,9 @@ class BenchConfig:
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+
+    def __post_init__(self) -> None:
+        check_tier_backend(self.sensor.noise, self.physics.backend)
 
     def to_dict(self) -> dict:
         """The whole tree as nested JSON-able dicts (tuples as lists)."""
@@ -203,10 +207,16 @@ def with_overrides(config: BenchConfig, assignments: Mapping[str, object]) -> Be
 
     Values may be strings (parsed by the field's type: numbers, true/false, none, comma lists) or
     values of the field's type. Each section re-checks itself, so an out-of-range value raises
-    ConfigError too."""
+    ConfigError too; checks across sections (a tier's backend) run once, on the finished tree, so the
+    order of the assignments does not matter."""
+    sections = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
     for path, value in assignments.items():
-        config = _replace(config, path.split("."), value, path)
-    return config
+        parts = path.split(".")
+        if len(parts) > 1 and parts[0] in sections:
+            sections[parts[0]] = _replace(sections[parts[0]], parts[1:], value, path)
+        else:
+            _replace(config, parts, value, path)  # not a section's field: raises naming the known keys
+    return dataclasses.replace(config, **sections)
 
 
 def resolve(tree: BenchConfig | Mapping | None = None, **shorthands) -> BenchConfig:

@@ -6,6 +6,8 @@ lists them. ``ideal`` returns the rendered depth. ``fast`` is the analytic singl
 the D4 stereo geometry). ``fast_correlated`` / ``fast_correlated_noisy`` (``correlated.py``) add smooth
 error, per-material holes and a named unit's noise level; ``stereo`` (``stereo.py``: IR pattern + SGBM)
 renders the scene itself, so :class:`~grasp_bench.sensors.camera.D435Camera` runs it.
+``sapien_stereo`` (:data:`BACKEND_TIERS`) is SAPIEN's own active-stereo sensor, rendered by the SAPIEN backend
+(``sim/sapien_stereo.py``, GPU only); ``sensor.noise`` accepts it with ``physics.backend=sapien``.
 
 All randomness comes from the caller's ``np.random.Generator``, so one seed reproduces a frame bit for bit.
 Depth is float32 metres along the optical axis; 0 means "no return" on input and on output.
@@ -14,7 +16,7 @@ Depth is float32 metres along the optical axis; 0 means "no return" on input and
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -24,8 +26,9 @@ from scipy.ndimage import maximum_filter1d
 from grasp_bench.errors import ConfigError
 from grasp_bench.sensors.intrinsics import SensorModel
 
-__all__ = ["MATERIAL_TIERS", "NOISE_TIERS", "SCENE_TIERS", "D435NoiseParams", "apply_noise", "check_tier",
-           "disparity_to_depth", "stereo_geometry_masks"]
+__all__ = ["BACKEND_TIERS", "MATERIAL_TIERS", "NOISE_TIERS", "SCENE_TIERS", "SENSOR_TIERS", "D435NoiseParams",
+           "apply_noise", "check_sensor_tier", "check_tier", "check_tier_backend", "disparity_to_depth",
+           "stereo_geometry_masks"]
 
 
 @dataclass(frozen=True)
@@ -294,10 +297,40 @@ NOISE_TIERS: tuple[str, ...] = tuple(_TIERS)
 """Names accepted by :func:`apply_noise`."""
 
 
+BACKEND_TIERS: Mapping[str, str] = MappingProxyType({"sapien_stereo": "sapien"})
+"""Tiers rendered by a physics backend's own sensor, not by D435Camera, with the backend each needs
+(``sapien_stereo``: SAPIEN's active-stereo sensor, GPU only; ``sim/sapien_stereo.py``)."""
+
+SENSOR_TIERS: tuple[str, ...] = NOISE_TIERS + tuple(BACKEND_TIERS)
+"""Names accepted as ``sensor.noise``."""
+
+
 def check_tier(tier: str) -> None:
     """Raise ConfigError unless ``tier`` is one of :data:`NOISE_TIERS`."""
+    if isinstance(tier, str) and tier in BACKEND_TIERS:
+        raise ConfigError(
+            f"noise tier {tier!r} is rendered by the {BACKEND_TIERS[tier]} backend's own sensor "
+            f"(grasp_bench.sim.{tier}), not by D435Camera's ray caster or apply_noise; "
+            f"use one of: {', '.join(NOISE_TIERS)}"
+        )
     if not isinstance(tier, str) or tier not in _TIERS:
-        raise ConfigError(f"unknown noise tier {tier!r}; choose one of: {', '.join(NOISE_TIERS)}")
+        raise ConfigError(f"unknown noise tier {tier!r}; choose one of: {', '.join(SENSOR_TIERS)}")
+
+
+def check_sensor_tier(tier: str) -> None:
+    """Raise ConfigError unless ``tier`` is one of :data:`SENSOR_TIERS`."""
+    if not (isinstance(tier, str) and tier in BACKEND_TIERS):
+        check_tier(tier)
+
+
+def check_tier_backend(tier: str, backend: str) -> None:
+    """Raise ConfigError when ``tier`` needs a physics backend other than ``backend``."""
+    needed = BACKEND_TIERS.get(tier)
+    if needed is not None and backend != needed:
+        raise ConfigError(
+            f"noise={tier} needs physics.backend={needed}, got physics.backend={backend}; set "
+            f"physics.backend={needed} (backend={needed}), or use noise=stereo for our CPU active-stereo model"
+        )
 
 
 def apply_noise(
