@@ -154,9 +154,9 @@ def _help(argv, capsys) -> str:
 
 
 def test_help_opens_with_what_the_tool_is_and_lists_choices_and_defaults(capsys):
-    from grasp_bench.sensors.noise import NOISE_TIERS
+    from grasp_bench.sensors.noise import SENSOR_TIERS
 
-    noise = f"{', '.join(NOISE_TIERS)} (default: fast)"
+    noise = f"{', '.join(SENSOR_TIERS)} (default: fast)"
     top = _help([], capsys)
     assert "closed-loop grasp benchmark" in top and "``" not in top
     # argparse may wrap a line after a hyphen ("part-" / "grounding"): join those back.

@@ -30,7 +30,7 @@ def choices_text(name: str) -> str:
 
         values = (*sorted(SUITES), "pile")
     elif name == "noise":
-        from grasp_bench.sensors.noise import NOISE_TIERS as values
+        from grasp_bench.sensors.noise import SENSOR_TIERS as values
     elif name == "camera":
         from grasp_bench.sensors.intrinsics import INTRINSICS_PRESETS as values
     elif name == "backend":
