@@ -103,6 +103,26 @@ def tiny_dataset(tmp_path_factory):
     return root
 
 
+def test_dataset_scenes_come_from_the_settled_scene_cache(tiny_dataset, tmp_path, monkeypatch):
+    """A second make of the same scene reads its settled pile from the cache the first one wrote
+    (conftest's GRASP_BENCH_CACHE) and writes identical arrays."""
+    from grasp_bench.scene.cache import SceneCache
+
+    assert any(SceneCache.from_environment().root.glob("*.npz"))  # the fixture's settle was stored
+
+    def no_settling(*args, **kwargs):
+        raise AssertionError("the pile was settled again instead of read from the cache")
+
+    monkeypatch.setattr("grasp_bench.scene.cache.settle_scene", no_settling)
+    again = tmp_path / "again"
+    make_dataset(again, SceneDataConfig(num_scenes=1, num_views=1, objects_per_scene=2, labels=LabelConfig(num_points=48)))
+    for rel in ("scenes/scene_0000/scene.npz", "scenes/scene_0000/views/0000.npz"):
+        a, b = np.load(tiny_dataset / rel), np.load(again / rel)
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{rel}:{k}")
+
+
 def test_scene_view_files(tiny_dataset):
     view = np.load(tiny_dataset / "scenes" / "scene_0000" / "views" / "0000.npz")
     seg, gi, gs = view["segmentation"], view["graspness_instance"], view["graspness_scene"]

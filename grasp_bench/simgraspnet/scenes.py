@@ -471,7 +471,7 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     collision masks and the per-scene labels) and ``views_s`` (a list, one entry per rendered view)."""
     from tqdm import tqdm
 
-    from grasp_bench.scene.clutter import settle_scene
+    from grasp_bench.scene.cache import settled_scene
     from grasp_bench.scene.object_set import load_object_set
     from grasp_bench.sensors.camera import D435Camera
     from grasp_bench.sim.backend import make_world, populate
@@ -483,7 +483,9 @@ def make_scene(out: Path, scene_index: int, config: SceneDataConfig, label_dir: 
     seed = spec.seed
     object_set = load_object_set(spec.object_set)
     physics = PhysicsConfig(backend=config.backend)
-    settled = settle_scene(spec, physics, object_set=object_set)
+    # The evaluation's settled-scene cache (GRASP_BENCH_CACHE): bit-identical to settling, and a suite's
+    # own layouts (--suite) are the very scenes evaluate has already settled.
+    settled = settled_scene(spec, physics, object_set=object_set)
     folder = Path(out) / "scenes" / f"scene_{scene_index:04d}"
     (folder / "views").mkdir(parents=True, exist_ok=True)
     clock["settle_s"] = time.perf_counter() - t0
