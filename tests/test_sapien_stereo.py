@@ -80,13 +80,16 @@ def test_tier_needs_the_sapien_backend():
     assert BenchConfig().sensor.noise == "fast"
 
 
+def test_ray_caster_refuses_the_tier_by_name():
+    with pytest.raises(ConfigError, match="sim.sapien_stereo"):
+        D435Camera(noise_tier="sapien_stereo")
+
+
 def test_env_with_the_tier_fails_before_any_episode_without_a_gpu(device_error):
-    """The env's camera takes the tier (SAPIEN's depth, the ray caster's RGB and segmentation) and, on a
-    machine without a render device, refuses at construction with the reason and the CPU alternative."""
+    """The env takes the tier (SAPIEN's depth, the ray caster's RGB and segmentation) and, on a machine
+    without a render device, refuses at construction with the reason and the CPU alternative."""
     if device_error is None:
         pytest.skip("a render device is present; the GPU test below covers this machine")
-    with pytest.raises(GraspBenchError, match="no usable GPU.*noise=stereo"):
-        D435Camera(noise_tier="sapien_stereo")
     import gymnasium as gym
 
     with pytest.raises(GraspBenchError, match="no usable GPU.*noise=stereo"):

@@ -9,7 +9,7 @@ removes what left the table, and ``info`` carries every per-attempt fact a resul
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -22,6 +22,7 @@ from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.outcome import AttemptResult, Outcome
 from grasp_bench.seeding import executor_seed, pile_episode, policy_seed, sensor_rng, suite_scene
+from grasp_bench.sensors.noise import BACKEND_TIERS
 from grasp_bench.workspace import ARRAY_SIZE as WORKSPACE_ARRAY_SIZE
 
 @dataclass(frozen=True)
@@ -112,8 +113,17 @@ class ClutterClearEnv(gym.Env):
         self.robot_description = load_fr3()
         sensor_config = self.config.sensor
         sensor = sensor_model_preset(sensor_config.camera)
-        self.camera = D435Camera(sensor_model=sensor, mount=sensor_config.mount, noise_tier=sensor_config.noise,
+        backend_tier = sensor_config.noise in BACKEND_TIERS
+        # A backend's own sensor (sapien_stereo) gives the depth; the ray caster still gives RGB and
+        # segmentation, so it renders those with the ideal tier and the depth is replaced in _capture.
+        self.camera = D435Camera(sensor_model=sensor, mount=sensor_config.mount,
+                                 noise_tier="ideal" if backend_tier else sensor_config.noise,
                                  noise_params=sensor_config.noise_params)
+        self._backend_sensor = None
+        if backend_tier:
+            from grasp_bench.sim.sapien_stereo import require_render_device
+
+            require_render_device()  # here, so a machine without a GPU is told before any episode runs
         h, w = sensor.intrinsics.height, sensor.intrinsics.width
         self.observation_space = gym.spaces.Dict(
             {
@@ -203,7 +213,22 @@ class ClutterClearEnv(gym.Env):
 
     # -- helpers -----------------------------------------------------------------------------------
     def _capture(self) -> None:
-        self._frame = self.camera.capture(self._world.mesh_instances(), self._sensor_rng)
+        instances = self._world.mesh_instances()
+        frame = self.camera.capture(instances, self._sensor_rng)
+        if self.config.sensor.noise in BACKEND_TIERS:
+            frame = replace(frame, depth=self._backend_depth(instances))
+        self._frame = frame
+
+    def _backend_depth(self, instances) -> np.ndarray:
+        """Depth (H x W metres, 0 = no return) of SAPIEN's active-stereo sensor at the camera's pose,
+        drawing the world's posed meshes; built on first use, its IR noise seeded from the sensor stream."""
+        from grasp_bench.sim.sapien_stereo import SapienStereoCamera, stereo_settings
+
+        if self._backend_sensor is None:
+            settings = stereo_settings(self.camera.sensor_model, self.config.sensor.noise_params,
+                                       ir_noise_seed=int(self._sensor_rng.integers(2**31)))
+            self._backend_sensor = SapienStereoCamera(settings, self.camera.T_world_camera)
+        return self._backend_sensor.capture(instances)
 
     def _observation(self) -> dict:
         # Fresh arrays on every call: a step that clears the table shows the last frame again, and

@@ -18,8 +18,7 @@ from grasp_bench.observation import CameraIntrinsics, Observation
 from grasp_bench.sensors.intrinsics import SensorModel, sensor_model_preset
 from grasp_bench.sensors.mount import TripodMount
 from grasp_bench.sensors.materials import instance_materials
-from grasp_bench.sensors.noise import (BACKEND_TIERS, MATERIAL_TIERS, SCENE_TIERS, D435NoiseParams, apply_noise,
-                                      check_sensor_tier)
+from grasp_bench.sensors.noise import MATERIAL_TIERS, SCENE_TIERS, D435NoiseParams, apply_noise, check_tier
 from grasp_bench.sensors.raycast import MeshInstance, RaycastRenderer
 
 __all__ = ["CameraFrame", "D435Camera"]
@@ -61,8 +60,7 @@ class D435Camera:
     mount: TripodMount = field(default_factory=TripodMount)
     """Where the camera stands and what it looks at (world metres)."""
     noise_tier: str = "fast"
-    """One of ``noise.SENSOR_TIERS``: a ``NOISE_TIERS`` name, or ``sapien_stereo`` (SAPIEN's own
-    active-stereo sensor gives the depth; RGB and segmentation stay the ray caster's; needs a GPU)."""
+    """One of ``noise.NOISE_TIERS``."""
     noise_params: D435NoiseParams = field(default_factory=D435NoiseParams)
     """Parameters of the noise tiers; its ``max_range_m`` also bounds the render."""
     _renderer: RaycastRenderer = field(
@@ -71,7 +69,7 @@ class D435Camera:
     _stereo_rig: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        check_sensor_tier(self.noise_tier)
+        check_tier(self.noise_tier)
         if not isinstance(self.sensor_model, SensorModel):
             raise ConfigError(
                 f"D435Camera.sensor_model must be a SensorModel, got {type(self.sensor_model).__name__}; "
@@ -83,10 +81,6 @@ class D435Camera:
             raise ConfigError(
                 f"D435Camera.noise_params must be a D435NoiseParams, got {type(self.noise_params).__name__}"
             )
-        if self.noise_tier in BACKEND_TIERS:
-            from grasp_bench.sim.sapien_stereo import require_render_device
-
-            require_render_device()  # at construction: a machine without a GPU is told before any episode runs
 
     @classmethod
     def from_preset(cls, preset: str = "d435_848x480", **kwargs) -> D435Camera:
@@ -111,24 +105,13 @@ class D435Camera:
             rig = self._stereo_rig["rig"] = StereoRig(self.sensor_model, self.noise_params, self._renderer)
         return rig
 
-    def _sapien_stereo(self, rng: np.random.Generator):
-        from grasp_bench.sim.sapien_stereo import SapienStereoCamera, stereo_settings
-
-        camera = self._stereo_rig.get("sapien")
-        if camera is None:  # built once; its IR noise seeded from the episode's sensor stream
-            settings = stereo_settings(self.sensor_model, self.noise_params, ir_noise_seed=int(rng.integers(2**31)))
-            camera = self._stereo_rig["sapien"] = SapienStereoCamera(settings, self.T_world_camera)
-        return camera
-
     def capture(self, instances: Sequence[MeshInstance], rng: np.random.Generator) -> CameraFrame:
         """Render ``instances`` and pass the depth through the noise tier, drawing from ``rng``."""
         T_world_camera = self.T_world_camera
         frame = self._renderer.render(
             instances, self.intrinsics, T_world_camera, self.noise_params.max_range_m
         )
-        if self.noise_tier in BACKEND_TIERS:
-            depth = self._sapien_stereo(rng).capture(instances)
-        elif self.noise_tier in SCENE_TIERS:
+        if self.noise_tier in SCENE_TIERS:
             depth = self._stereo().capture(instances, frame, T_world_camera, rng)
         else:
             material = instance_materials(instances, frame.segmentation) if self.noise_tier in MATERIAL_TIERS else None
