@@ -124,6 +124,7 @@ def test_the_main_job_then_the_usage_block_run_in_order(tmp_path):
     assert "argv[0]=" not in printed  # PyBullet's connect banner is filtered
     show = next(r for r, c in zip(results, main_job + usage) if c.startswith("grasp-bench show"))
     assert "`antipodal` (out/antipodal)" in show.stdout and "seeds 0" in show.stdout
+    assert "| **success rate** |" in printed and "paper: FineGrasp (real FR3)" in printed  # show --paper
 
 
 @pytest.mark.slow

@@ -36,12 +36,13 @@ def test_shipped_checkpoint_loads_and_matches_its_card(path):
 
 @pytest.fixture(scope="module")
 def heldout_views(tmp_path_factory):
-    """Two views of a random pile no benchmark scene or training run uses (seed 1000)."""
+    """Two views of a random pile no benchmark scene or training run uses: seed 5000 (the benchmark's
+    suites use their own layouts; the shipped models' data, TRAIN1, uses pile seeds 1000-1399)."""
     from grasp_bench.simgraspnet.labels import LabelConfig
     from grasp_bench.simgraspnet.scenes import SceneDataConfig, make_dataset
 
     root = tmp_path_factory.mktemp("heldout")
-    cfg = SceneDataConfig(num_scenes=1, num_views=2, first_seed=1000, objects_per_scene=4, tripod_views=1.0,
+    cfg = SceneDataConfig(num_scenes=1, num_views=2, first_seed=5000, objects_per_scene=4, tripod_views=1.0,
                           labels=LabelConfig(num_points=64))
     return make_dataset(root, cfg)
 

@@ -19,7 +19,7 @@ from grasp_bench.cli.args import (add_config_arguments, add_run_arguments, choic
 from grasp_bench.cli.console import EpisodeProgress, pybullet_banner_filtered, quiet_torch_logs
 from grasp_bench.cli.interrupt import children_stopped_on_interrupt
 from grasp_bench.config import BenchConfig, flatten
-from grasp_bench.errors import GraspBenchError
+from grasp_bench.errors import ConfigError, GraspBenchError
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
 
@@ -210,9 +210,11 @@ def _setup(summary: dict) -> dict[str, str]:
     return setup
 
 
-def render_columns(columns: list[tuple[str, str, dict]]) -> str:
+def render_columns(columns: list[tuple[str, str, dict]], paper: bool = False) -> str:
     """``show``'s Markdown: one line per column naming its own folder, suite, scenes, seeds and settings
-    (columns may differ), then the results table and the outcome counts."""
+    (columns may differ), then the results table (with ``paper``: the FineGrasp paper's real-robot columns
+    of the same suite beside ours) and the outcome counts."""
+    from grasp_bench.protocol.paper_tables import paper_layout_table
     from grasp_bench.protocol.tables import outcome_table, results_table
 
     setups = [_setup(summary) for _, _, summary in columns]
@@ -233,7 +235,15 @@ def render_columns(columns: list[tuple[str, str, dict]]) -> str:
         lines += ["", "Note: the columns were run on different suites, scenes, seeds or settings; compare cells "
                       "only where their setups agree."]
     pairs = [(label, summary["metrics"]) for label, (_, _, summary) in zip(labels, columns)]
-    return "\n".join(lines) + "\n\n" + results_table(pairs) + "\nAttempt outcomes:\n\n" + outcome_table(pairs)
+    if paper:
+        suites = sorted({s["suite"] for s in setups})
+        if len(suites) > 1:
+            raise ConfigError(f"--paper: the columns ran different suites ({', '.join(suites)}); the paper's "
+                              f"table is per suite, so show one suite's results at a time")
+        table = paper_layout_table(suites[0], pairs)
+    else:
+        table = results_table(pairs)
+    return "\n".join(lines) + "\n\n" + table + "\nAttempt outcomes:\n\n" + outcome_table(pairs)
 
 
 def cmd_show(args) -> int:
@@ -248,7 +258,7 @@ def cmd_show(args) -> int:
     if args.json:
         print(json.dumps({label: s["metrics"] for label, _, s in columns}, indent=2))
     else:
-        print(render_columns(columns))
+        print(render_columns(columns, paper=args.paper))
     return EXIT_OK
 
 
@@ -353,6 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="print the table of one or more result folders side by side")
     p.add_argument("results", nargs="+")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--paper", action="store_true",
+                   help="print the FineGrasp paper's real-FR3 columns of the same suite beside ours (delicate, "
+                        "object-grounding, part-grounding), in its table's layout")
     p.set_defaults(func=cmd_show)
     from grasp_bench.cli.compare import add_compare_parser
     add_compare_parser(sub)
