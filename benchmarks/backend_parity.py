@@ -270,7 +270,8 @@ def widths() -> dict:
 
 def pregrasp_check() -> dict:
     """The executor's pre-grasp test on both engines with the hand placed into an object (a closed pad 5 mm
-    into the earbud case's lid): does ``update_contacts`` + ``_robot_in_contact(force_limit=0.0)`` see it?"""
+    into the earbud case's lid): does ``update_contacts`` + the executor's pre-grasp test
+    (``_robot_touches_scene``) see it?"""
     from grasp_bench.robot.description import load_fr3
     from grasp_bench.scene.object_set import load_object_set
 
@@ -288,7 +289,7 @@ def pregrasp_check() -> dict:
             world.update_contacts()
             forces = [f for _, f in robot.contacts_with_object(0)]
             out[backend] = {"contact_points": len(forces), "max_normal_force_n": round(max(forces, default=0.0), 3),
-                            "pregrasp_collision": bool(executor._robot_in_contact(force_limit=0.0))}
+                            "pregrasp_collision": bool(executor._robot_touches_scene())}
         finally:
             world.close()
     (OUT / "pregrasp_check.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n", encoding="utf-8")

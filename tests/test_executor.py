@@ -89,6 +89,24 @@ def test_grasp_that_lands_the_fingers_on_the_object_collides(delicate, kinematic
         assert abs(world.object_pose(0)[2, 3] - z0) < 0.01
 
 
+@pytest.mark.parametrize("mode", ["arm", "floating"])
+def test_a_hand_placed_inside_an_object_collides_at_the_pre_grasp(delicate, kinematics, mode):
+    """With a 1 mm stand-off the pre-grasp is the grasp itself, whose fingertips are 2 cm inside the
+    earbud case's lid. PyBullet's collision detection reports that overlap at 0 N before any step, so
+    the pre-grasp test must count contact points, not forces (docs/backends.md)."""
+    world = PyBulletWorld()
+    place_on_table(world, delicate, ["earbud_case"], ((0.5, 0.0),))
+    robot = (PyBulletRobot if mode == "arm" else PyBulletFloatingHand)(world, kinematics.description)
+    ex = GraspExecutor(world, robot, ExecutorConfig(mode=mode, pregrasp_distance_m=0.001), kinematics)
+    with world:
+        z0 = world.object_pose(0)[2, 3]
+        result = ex.execute(grasp_on(world, delicate, 0, width=0.01), IDENTITY)
+        assert result.outcome is Outcome.COLLISION, result
+        assert result.record["failed_phase"] == "pregrasp", result.record
+        ex.retreat()
+        assert abs(world.object_pose(0)[2, 3] - z0) < 1e-3  # judged before anything moved
+
+
 def test_no_grasp_is_recorded(delicate, kinematics):
     world, ex = make_world(delicate, kinematics, ["pen"])
     with world:

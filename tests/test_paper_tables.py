@@ -31,7 +31,8 @@ def test_stored_cells_add_up_to_the_rates_the_paper_prints():
 def test_show_paper_puts_our_cells_beside_the_papers(capsys):
     assert main(["show", "--paper", str(RESULTS / "delicate" / "antipodal")]) == 0
     printed = capsys.readouterr().out
-    assert "| row | antipodal | paper: GSNet (real FR3) | paper: EconomicGrasp (real FR3) | paper: FineGrasp (real FR3) |" in printed
+    head = "| row | antipodal | paper: GSNet (real FR3) | paper: EconomicGrasp (real FR3) | paper: FineGrasp (real FR3) |"
+    assert head in printed
     assert "| 1 (delicate-0) | 17/25 | 5/6 | 6/6 | 6/6 |" in printed
     assert "| **success rate** | 84.6% (121/143) | 68.8% (22/32) | 78.1% (25/32) | 90.9% (30/33) |" in printed
     assert "| **completion rate** | 76.0% (19/25) | 20.0% (1/5) | 40.0% (2/5) | 100.0% (5/5) |" in printed
@@ -46,7 +47,8 @@ def test_show_paper_on_a_grounding_suite_uses_its_prompts(capsys):
 
 
 def test_show_paper_refuses_mixed_suites_and_suites_the_paper_lacks(capsys):
-    code = main(["show", "--paper", str(RESULTS / "delicate" / "antipodal"), str(RESULTS / "part_grounding" / "oracle")])
+    mixed = [str(RESULTS / "delicate" / "antipodal"), str(RESULTS / "part_grounding" / "oracle")]
+    code = main(["show", "--paper", *mixed])
     assert code != 0
     assert "different suites (delicate, part-grounding)" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="reports real-robot tables for the suites delicate, object-grounding"):

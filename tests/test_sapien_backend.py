@@ -61,6 +61,17 @@ def test_a_grasp_of_air_is_an_empty_close(delicate, kinematics, mode):
         assert result.outcome is Outcome.EMPTY_CLOSE and result.removed == ()
 
 
+def test_a_hand_placed_inside_an_object_collides_at_the_pre_grasp(delicate, kinematics):
+    """The pre-grasp test of tests/test_executor.py on PhysX: fingertips 2 cm inside the earbud case."""
+    world = make_world(SAPIEN)
+    place_on_table(world, delicate, ["earbud_case"], ((0.5, 0.0),))
+    robot = make_robot(world, kinematics.description, "floating")
+    executor = GraspExecutor(world, robot, ExecutorConfig(mode="floating", pregrasp_distance_m=0.001))
+    with world:
+        result = executor.execute(grasp_from_above(world, 0, width=0.01), IDENTITY)
+        assert result.outcome is Outcome.COLLISION and result.record["failed_phase"] == "pregrasp", result
+
+
 def test_fingers_landing_on_the_object_collide(delicate, kinematics):
     world, executor = scene(delicate, kinematics, ["earbud_case"], "floating")
     with world:

@@ -316,6 +316,15 @@ class GraspExecutor:
                 return True
         return False
 
+    def _robot_touches_scene(self) -> bool:
+        """True if the robot has any contact point with the table or an object. For a pose reached by a
+        teleport, before any step: there PyBullet's collision detection reports the points where a link
+        is inside an object but 0 N on each (no solve has run), so a force test cannot see them
+        (docs/backends.md, "PyBullet's pre-grasp check")."""
+        if self.robot.contacts_with_table():
+            return True
+        return any(self.robot.contacts_with_object(index) for index in self.world.object_indices)
+
     def _step(self, n: int, phase: str) -> None:
         """``world.step(n)``; one step at a time when an observer watches (the same physics)."""
         if self.observer is None:
@@ -395,7 +404,7 @@ class GraspExecutor:
         self.world.update_contacts()
         if self.observer is not None:
             self.observer("pregrasp")
-        if self._robot_in_contact(force_limit=0.0):
+        if self._robot_touches_scene():
             return fail(Outcome.COLLISION, "the hand touches the scene at the pre-grasp", "pregrasp")
 
         approach = self.motion.plan_line(c.T_world_pregrasp, c.T_world_tcp, self.WAYPOINTS)
