@@ -3,9 +3,11 @@
     python benchmarks/bench_training.py --data DIR [--model gsnet] [--steps 6] [--batch-size 4] [--processes 2]
 
 Each configuration first runs one warm-up step (allocations, first spconv plans), then ``--steps`` timed
-optimiser steps of ``--batch-size`` views; the ratio of the two views-per-second figures is the scaling
-of one model over the processes. Run it on an otherwise idle machine: both figures come from the same
-run, but a busy neighbour slows the multi-process one most. Writes results/bench_training.json.
+optimiser steps of ``--batch-size`` views; the ratio of the two steady-state views-per-second figures
+(timed between the first and last step of each run, from the log rows' ``wall_s``; the whole call, with
+process start-up and the final save, is ``run_seconds_*``) is the scaling of one model over the
+processes. Run it on an otherwise idle machine: both figures come from the same run, but a busy
+neighbour slows the multi-process one most. Writes results/bench_training.json.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ def main() -> None:
     ap.add_argument("--out", default="results/bench_training.json")
     args = ap.parse_args()
 
-    from grasp_bench.simgraspnet.train import TrainConfig, train
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_training_"))
     cfg = TrainConfig(model=args.model, steps=args.steps + 1, batch_size=args.batch_size,
@@ -45,8 +47,13 @@ def main() -> None:
         t = time.perf_counter()
         s = train(args.data, ckpt, cfg, resume=True, processes=procs)
         seconds = time.perf_counter() - t  # includes process start-up and the final save
-        results[f"views_per_s_{procs}_processes"] = s["steps"] * args.batch_size / seconds
-        results[f"seconds_per_step_{procs}_processes"] = seconds / max(s["steps"], 1)
+        # Steady state, from the rows' clocks: step 1 of the resumed run to its last, so start-up (spawn,
+        # imports, gloo) and the save do not count; what a long run sees per step.
+        rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()][-s["steps"]:]
+        steady = (rows[-1]["wall_s"] - rows[0]["wall_s"]) / max(len(rows) - 1, 1)
+        results[f"seconds_per_step_{procs}_processes"] = steady
+        results[f"views_per_s_{procs}_processes"] = args.batch_size / steady
+        results[f"run_seconds_{procs}_processes"] = seconds  # the whole call, start-up included
     results["scaling"] = results[f"views_per_s_{args.processes}_processes"] / results["views_per_s_1_processes"]
     results["machine"] = {"cpu_count": torch.get_num_threads(), "platform": platform.platform()}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

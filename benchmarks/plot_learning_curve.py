@@ -37,7 +37,7 @@ def main() -> None:
     if not rows:
         raise SystemExit(f"{run / 'losses.jsonl'} holds no rows")
     steps = np.array([r["step"] for r in rows])
-    parts = [k for k in rows[0] if k not in ("epoch", "step", "lr", "loss", "labelled_seeds")]
+    parts = [k for k in rows[0] if k not in ("epoch", "step", "lr", "loss", "labelled_seeds", "wall_s")]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     kernel = np.ones(args.window) / args.window
     for name in parts:

@@ -591,7 +591,9 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
                 sched.step()
                 step += 1
                 n_steps += 1
-                last = {"epoch": epoch, "step": step, "lr": lr, "loss": total_v, **agg}
+                # wall_s: seconds since this process started (or resumed) the run, for step-time figures
+                last = {"epoch": epoch, "step": step, "lr": lr, "loss": total_v, **agg,
+                        "wall_s": round(time.perf_counter() - t0, 3)}
                 if rank == 0:
                     fh.write(json.dumps(last) + "\n")
                     fh.flush()
