@@ -441,6 +441,28 @@ def test_execution_masks_drop_exactly_the_grasps_the_label_masks_reject(models, 
     assert GSNetPolicy._execution_collision(hand, crop, scene).tolist() == [False, True]
 
 
+def test_mask_fallback_ranks_rejected_grasps_after_every_kept_one(models, scene, monkeypatch):
+    """``mask_fallback`` returns every unfiltered grasp: those the masks keep, in their own order and with
+    their own scores, ranked above all those the masks reject; alone it is a clear error. (The masks are
+    replaced by every other grasp rejected: this fixture's untrained head has all its grasps rejected.)"""
+    from grasp_bench.errors import ConfigError
+
+    plain = GSNetPolicy(GSNetConfig(seed=0), model=models["gsnet"]).plan(scene)
+    monkeypatch.setattr(GSNetPolicy, "_execution_collision",
+                        staticmethod(lambda grasps, crop, obs: np.arange(len(grasps)) % 2 == 1))
+    kept = GSNetPolicy(GSNetConfig(seed=0, execution_masks=True), model=models["gsnet"]).plan(scene)
+    both = GSNetPolicy(GSNetConfig(seed=0, execution_masks=True, mask_fallback=True),
+                       model=models["gsnet"]).plan(scene)
+    assert len(both) == len(plain) > len(kept) > 0
+    ranked = both.sorted()
+    np.testing.assert_array_equal(ranked.array[: len(kept)], kept.array)  # the kept ones, first, unchanged
+    assert ranked.scores[len(kept) - 1] > ranked.scores[len(kept)]
+    rest = {tuple(r) for r in np.round(ranked.array[len(kept):, 1:], 9)}  # then the rejected ones, scores aside
+    assert rest | {tuple(r) for r in np.round(kept.array[:, 1:], 9)} == {tuple(r) for r in np.round(plain.array[:, 1:], 9)}
+    with pytest.raises(ConfigError, match="mask_fallback"):
+        GSNetConfig(mask_fallback=True)
+
+
 def test_backbone_keeps_me_grid_alignment_and_is_deterministic_with_threads(models):
     """Shifting a cloud by 16 voxels (the total stride) leaves every feature unchanged, as on ME's
     floor-aligned grid; the backbone gives the same answer when the caller runs 2 threads."""

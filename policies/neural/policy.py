@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from grasp_bench.errors import ConfigError, PolicyError
-from grasp_bench.grasp import GraspSet
+from grasp_bench.grasp import SCORE, GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import (
     GRASPNET_GRIPPER,
@@ -76,6 +76,10 @@ class NeuralConfig:
     (:func:`~grasp_bench.simgraspnet.scenes.grasp_collision` with the default ExecutionModel: the Franka
     Hand's fingers, palm and opening against the observed object points and the table, and the closing
     slope), as the ``labels`` policy does. Off by default: the papers run no such filter."""
+    mask_fallback: bool = False
+    """With ``execution_masks``: keep the grasps the masks reject, ranked below every grasp they pass
+    (their scores lowered by the score range plus one), instead of dropping them, so that a pile whose
+    every grasp the masks reject still gets its best-scored one tried rather than nothing."""
     centre: bool = False
     """Move each grasp along its closing axis to the middle of the object points between its jaws
     (:func:`~grasp_bench.policies.centring.centre_on_cloud`; ours, not the papers'). Off by default: it
@@ -94,6 +98,7 @@ class NeuralConfig:
             "approach_dist_m": self.approach_dist_m >= 0,
             "max_grasps": self.max_grasps >= 0,
             "num_threads": self.num_threads >= 1,
+            "mask_fallback": not self.mask_fallback or self.execution_masks,  # it ranks what the masks reject
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -203,7 +208,13 @@ class _NeuralPolicy:
             checker = GripperCollisionChecker(crop, voxel_size=cfg.collision_voxel_m, geometry=GRASPNET_GRIPPER)
             grasps = grasps[~checker.detect(grasps, cfg.approach_dist_m, cfg.collision_thresh)]
         if cfg.execution_masks and len(grasps):
-            grasps = grasps[~self._execution_collision(grasps, crop, observation)]
+            rejected = self._execution_collision(grasps, crop, observation)
+            if cfg.mask_fallback:
+                arr = grasps.array.copy()  # the executor ranks by score: demote, keeping each side's order
+                arr[rejected, SCORE] -= np.ptp(arr[:, SCORE]) + 1.0
+                grasps = GraspSet(arr)
+            else:
+                grasps = grasps[~rejected]
         grasps = grasps.sorted()
         grasps = grasps[: cfg.max_grasps] if cfg.max_grasps else grasps
         if cfg.centre:
