@@ -54,7 +54,7 @@ def main() -> None:
             bottom.plot([s for s, _ in scored], [d[key] for _, d in scored], "o-", label=key)
     bottom.axhline(0.0, color="grey", lw=0.5)
     bottom.set_xlabel("optimiser step")
-    bottom.set_ylabel("offline score (training views)")
+    bottom.set_ylabel("offline score (the scored views)")
     bottom.legend(fontsize=8)
     fig.suptitle(run.name)
     fig.tight_layout()
