@@ -103,6 +103,23 @@ def tiny_dataset(tmp_path_factory):
     return root
 
 
+def test_training_keeps_collision_masks_packed_and_reads_them_exactly(tiny_dataset):
+    """The training set holds each object's collision mask packed (an eighth of the bools) and a seed's
+    look-up unpacks exactly the cells of the mask the dataset wrote."""
+    from grasp_bench.simgraspnet.train import SimGraspNetDataset, _cell_mask
+
+    ds = SimGraspNetDataset(tiny_dataset)
+    name = ds.meta["scenes"][0]
+    scene = ds.scene(name)
+    data = np.load(tiny_dataset / "scenes" / name / "scene.npz")
+    for i, obj in enumerate(scene.objects):
+        shape = obj["labels"].scores.shape
+        full = np.unpackbits(data[f"collision_{i}"])[: int(np.prod(shape))].reshape(shape).astype(bool)
+        p, v = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+        assert np.array_equal(_cell_mask(obj["collision_bits"], p.ravel(), v.ravel()), full.reshape(-1, *shape[2:]))
+        assert obj["collision_bits"].nbytes * 8 == full.size and full.any()
+
+
 def test_dataset_scenes_come_from_the_settled_scene_cache(tiny_dataset, tmp_path, monkeypatch):
     """A second make of the same scene reads its settled pile from the cache the first one wrote
     (conftest's GRASP_BENCH_CACHE) and writes identical arrays."""

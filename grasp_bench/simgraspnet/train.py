@@ -155,6 +155,24 @@ def lr_factor(schedule: str, epoch: float, epochs: int) -> float:
 # ---------------------------------------------------------------------------------------------------
 # Data
 # ---------------------------------------------------------------------------------------------------
+def _cell_bits(packed: np.ndarray, shape: tuple) -> np.ndarray:
+    """A scene's packed collision mask (``np.packbits`` of the points x views x angles x depths bools) as
+    points x views x bytes: each (point, view) row owns whole bytes (12 x 4 = 48 bits), so it stays packed in
+    memory (an eighth of the bools: 206 scenes held 7.4 MB per object unpacked, 11 GB per training
+    process) and :func:`_cell_mask` unpacks only the rows a seed looks up."""
+    points, views, *cell = shape
+    bits = int(np.prod(cell))
+    if bits % 8:
+        raise ValueError(f"label cells of {bits} bits do not fill whole bytes")
+    return np.asarray(packed, dtype=np.uint8)[: points * views * bits // 8].reshape(points, views, bits // 8)
+
+
+def _cell_mask(cell_bits: np.ndarray, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The angles x depths collision bools of label point ``p`` at view ``v`` (arrays of equal length)."""
+    rows = np.unpackbits(cell_bits[p, v], axis=-1).astype(bool)
+    return rows.reshape(len(p), NUM_ANGLES, -1)
+
+
 class _Scene:
     """Everything of one scene the seed labels need, in object frames."""
 
@@ -169,9 +187,8 @@ class _Scene:
             if fname not in label_cache:
                 label_cache[fname] = ObjectLabels.load(label_dir / fname)
             lab = label_cache[fname]
-            coll = np.unpackbits(data[f"collision_{i}"])[: lab.scores.size].reshape(lab.scores.shape).astype(bool)
             self.objects.append({
-                "labels": lab, "collision": coll,
+                "labels": lab, "collision_bits": _cell_bits(data[f"collision_{i}"], lab.scores.shape),
                 "view_graspness": data[f"view_graspness_{i}"].astype(np.float32),
                 **{k: data[f"{k}_{i}"] for k in ("eco_angle", "eco_depth", "eco_score", "eco_width")},
             })
@@ -298,7 +315,7 @@ def _seed_labels(sample: dict, seed_xyz: np.ndarray, view_idx: np.ndarray) -> di
         rows = np.arange(len(sel))[:, None]
         out["mu"][sel] = obj["labels"].scores[p, v][rows, a]
         out["width"][sel] = obj["labels"].widths[p, v][rows, a]
-        out["collision"][sel] = obj["collision"][p, v][rows, a]
+        out["collision"][sel] = _cell_mask(obj["collision_bits"], p, v)[rows, a]
         for k in ("eco_angle", "eco_depth", "eco_score", "eco_width"):
             out[k][sel] = obj[k][p, v]
         has = out["eco_angle"][sel] < NUM_ANGLES
