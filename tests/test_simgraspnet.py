@@ -151,6 +151,21 @@ def test_scene_view_files(tiny_dataset):
             assert gi[seg == obj].max() == pytest.approx(1.0)
 
 
+def test_resume_after_a_kill_drops_the_log_rows_its_state_never_reached(tiny_dataset, tmp_path):
+    """A run killed mid-epoch logged steps past its last saved state; resuming trains them again, so their
+    old rows go and every step appears once."""
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    ckpt = tmp_path / "gsnet.tar"
+    cfg = TrainConfig(model="gsnet", steps=3, batch_size=1, num_points=1500, num_seeds=32, lr=1e-3)
+    train(tiny_dataset, ckpt, cfg, max_steps=2)  # a one-view set: every step ends an epoch and saves
+    with log_path(ckpt).open("a") as fh:  # what a kill during step 3 and 4 of a longer run leaves behind
+        fh.write(json.dumps({"epoch": 2, "step": 3, "loss": 9.9}) + "\n" + json.dumps({"epoch": 3, "step": 4}) + "\n")
+    train(tiny_dataset, ckpt, cfg, resume=True)
+    rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2, 3] and rows[-1]["loss"] != 9.9
+
+
 def test_training_reduces_loss_resumes_and_reloads(tiny_dataset, tmp_path):
     from grasp_bench.policies.neural.backbone import voxelize
     from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint

@@ -580,6 +580,8 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
     log_file = log_path(out)
     if rank == 0:
         log_file.parent.mkdir(parents=True, exist_ok=True)
+        if resume and log_file.exists():
+            _truncate_log(log_file, step)
     mode = "a" if resume else "w"
     t0, n_steps, last, stopped = time.perf_counter(), 0, {}, False
     threads = torch.get_num_threads()
@@ -648,6 +650,18 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
     return {"steps": n_steps, "total_steps": step, "stopped_early": stopped, "seconds": elapsed,
             "processes": world, "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
             "last": last, "checkpoint": str(out), "log": str(log_file)}
+
+
+def _truncate_log(log_file: Path, step: int) -> None:
+    """Drop the log rows past ``step``, the step of the state a run resumes from: a run killed mid-epoch
+    (out of memory, a power cut) logged steps its saved state never reached, and they are trained again."""
+    lines = [line for line in log_file.read_text().splitlines() if line.strip()]
+    kept = [line for line in lines if json.loads(line)["step"] <= step]
+    if len(kept) < len(lines):
+        tmp = log_file.with_name(log_file.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        tmp.replace(log_file)
+        log.info("%s: dropped %d rows past the resumed step %d", log_file, len(lines) - len(kept), step)
 
 
 def _batch_gradients(model, dataset, items, batch_len: int, cfg: TrainConfig, rng, gen) -> dict:
