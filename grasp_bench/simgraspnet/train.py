@@ -506,25 +506,26 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
         raise ConfigError(f"processes must be an int >= 1, got {processes!r}")
     if processes == 1:
         return _train_rank(0, 1, None, data, out, config, resume, progress, max_steps, max_minutes)
-    import socket
     import tempfile
 
     import torch.multiprocessing as mp
 
-    with socket.socket() as sock:  # a free local port for the gloo rendezvous
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
     with tempfile.TemporaryDirectory() as tmp:
+        # The processes meet through a file store in a fresh folder, not a TCP port picked here and bound
+        # later by rank 0: under load another process could take that port in between, and rank 1 then
+        # aborted in the gloo start-up (an intermittent CI failure).
+        rendezvous = f"file://{Path(tmp) / 'rendezvous'}"
         summary_file = Path(tmp) / "summary.json"
         mp.spawn(_train_worker, nprocs=processes, join=True,
-                 args=(processes, port, str(summary_file), data, out, config, resume, progress, max_steps, max_minutes))
+                 args=(processes, rendezvous, str(summary_file), data, out, config, resume, progress, max_steps,
+                       max_minutes))
         return json.loads(summary_file.read_text())
 
 
-def _train_worker(rank: int, world: int, port: int, summary_file: str, *args) -> None:
+def _train_worker(rank: int, world: int, rendezvous: str, summary_file: str, *args) -> None:
     import torch.distributed as dist
 
-    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    dist.init_process_group("gloo", init_method=rendezvous, rank=rank, world_size=world)
     try:
         summary = _train_rank(rank, world, dist, *args)
         if rank == 0:
