@@ -4,6 +4,11 @@ A policy turns one :class:`~grasp_bench.observation.Observation` into a ranked
 :class:`~grasp_bench.grasp.GraspSet` in the camera frame. It sees only the frame (depth, RGB, intrinsics,
 camera pose); a policy that also needs ground truth sets ``requires_privileged = True`` and reads
 ``observation.privileged``, which the benchmark fills only for such policies.
+
+A policy may also define ``prepare(mesh_paths: tuple[str, ...]) -> None``: the runner calls it once before
+the first episode with the visual mesh (OBJ path) of every object the run can place, outside the plan time
+limit, for per-object work that would otherwise land in the first plans (the ``labels`` policy's grasp
+labels). It is optional, so it is not part of the Protocol below.
 """
 
 from __future__ import annotations

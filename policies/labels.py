@@ -122,6 +122,12 @@ class LabelReplayPolicy:
     def reset(self, seed: int | None) -> None:
         """Nothing random to reseed: the ranking is deterministic."""
 
+    def prepare(self, mesh_paths: tuple[str, ...]) -> None:
+        """Load (or compute and cache on disk) the labels of every object the run can place, before its
+        first plan: a cold cache costs 17-60 s an object, past any sensible plan time limit."""
+        for path in mesh_paths:
+            self._object_labels(str(path))
+
     # ------------------------------------------------------------------------------------------
     def plan(self, observation: Observation) -> GraspSet:
         from scipy.spatial import cKDTree

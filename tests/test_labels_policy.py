@@ -58,3 +58,19 @@ def test_labels_needs_privileged_state():
                       T_world_camera=np.eye(4))
     with pytest.raises(PolicyError, match="object_poses"):
         make_policy("labels").plan(obs)
+
+
+def test_prepare_caches_each_objects_labels_before_the_first_plan(tmp_path):
+    """``prepare`` (called by the runner outside the plan time limit) computes and writes the labels of
+    every mesh it gets, so the plans that follow only read them."""
+    from grasp_bench.scene.object_set import load_object_set
+
+    battery = str(load_object_set("delicate").get("aa_battery").visual_mesh)
+    policy = make_policy("labels", {"label_dir": str(tmp_path), "num_points": 48})
+    policy.prepare((battery,))
+    written = sorted(p.name for p in tmp_path.glob("*.npz"))
+    assert len(written) == 1 and written[0].startswith("aa_battery_")
+    again = make_policy("labels", {"label_dir": str(tmp_path), "num_points": 48})
+    again.prepare((battery,))  # a hit: nothing new is written
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == written
+    np.testing.assert_array_equal(again._object_labels(battery)[1], policy._object_labels(battery)[1])

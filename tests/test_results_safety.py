@@ -389,6 +389,51 @@ def test_a_policy_process_that_dies_fails_its_attempt_and_the_run_goes_on(tmp_pa
     assert "exit code 7" in attempts[0]["detail"]
 
 
+PREPARER = """
+    import json, os, time
+    from grasp_bench.grasp import GraspSet
+    class Plugged:
+        name = "plugged"
+        requires_privileged = False
+        def reset(self, seed):
+            pass
+        def prepare(self, mesh_paths):
+            if os.environ.get("PLUGGED_FAULT") == "prepare":
+                raise RuntimeError("no cache folder")
+            time.sleep(float(os.environ["PLUGGED_SLEEP"]))  # past --plan-timeout: prepare has its own limit
+            with open(os.environ["PLUGGED_LOG"], "a") as f:
+                f.write(json.dumps(list(mesh_paths)) + "\\n")
+        def plan(self, observation):
+            return GraspSet.empty()
+"""
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_policy_prepares_its_objects_once_per_worker_outside_the_plan_limit(jobs, tmp_path, monkeypatch):
+    """A policy's prepare() gets every mesh of the suite's object set before the first plan, in each
+    evaluation worker, and a slow prepare is not a policy_timeout."""
+    from grasp_bench.scene.object_set import load_object_set
+
+    _installed_policy(tmp_path, monkeypatch, PREPARER)
+    log = tmp_path / "prepared.jsonl"
+    monkeypatch.setenv("PLUGGED_SLEEP", "7")  # the build shares the plan limit: it must fit a busy machine
+    monkeypatch.setenv("PLUGGED_LOG", str(log))
+    assert _evaluate_plugged(tmp_path / "run", "--plan-timeout", "6", "--jobs", jobs) == 0
+    calls = [json.loads(line) for line in log.read_text().splitlines()]
+    meshes = [str(o.visual_mesh) for o in load_object_set("delicate").objects]
+    assert calls == [meshes] * int(jobs)
+    attempts = [r for r in read_rows(tmp_path / "run" / EPISODES_FILE) if r["kind"] == "attempt"]
+    assert attempts and "policy_timeout" not in {r["outcome"] for r in attempts}
+
+
+def test_a_prepare_fault_is_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    _installed_policy(tmp_path, monkeypatch, PREPARER)
+    monkeypatch.setenv("PLUGGED_FAULT", "prepare")
+    assert _evaluate_plugged(tmp_path / "run") == 1
+    assert "could not prepare its objects: RuntimeError: no cache folder" in _one_error_line(capsys)
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "soon"])
 def test_a_bad_plan_timeout_is_one_line(value, tmp_path, capsys):
     assert _evaluate(tmp_path / "run", "--scenes", "0", "--plan-timeout", value) == 1

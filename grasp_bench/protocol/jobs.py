@@ -22,7 +22,8 @@ from multiprocessing.connection import wait
 from pathlib import Path
 
 from grasp_bench.errors import GraspBenchError
-from grasp_bench.protocol.runner import RunConfig, _open_rows, _suite_scenes, make_env, run_episode, write_summary
+from grasp_bench.protocol.runner import (RunConfig, _open_rows, _suite_scenes, make_env, prepare_policy, run_episode,
+                                         write_summary)
 from grasp_bench.protocol.worker import PolicyWorker
 
 __all__ = ["run_suite_jobs"]
@@ -54,6 +55,7 @@ def _play(conn, policy_spec, config: RunConfig) -> None:
     policy = env = None
     try:
         policy = PolicyWorker(policy_spec, config.bench.protocol.plan_timeout_s, name=config.policy)
+        prepare_policy(policy, config)
         env = make_env(config, privileged=bool(policy.requires_privileged))
         conn.send(("ready", None))
         while True:

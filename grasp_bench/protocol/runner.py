@@ -318,6 +318,7 @@ def run_suite(
     if not hasattr(policy, "plan"):  # a spec: built in its worker, where a stuck call can be stopped
         policy = PolicyWorker(policy, config.bench.protocol.plan_timeout_s, name=config.policy)
     try:
+        prepare_policy(policy, config)
         env = make_env(config, privileged=bool(getattr(policy, "requires_privileged", False)),
                        render_mode=None if recorder is None else recorder.render_mode)
     except BaseException:
@@ -338,6 +339,21 @@ def run_suite(
         env.close()
         _close_policy(policy)
     return write_summary(out_dir, config)
+
+
+def prepare_policy(policy, config: RunConfig) -> None:
+    """Call the policy's optional ``prepare(mesh_paths)`` once, before the first episode, with the visual
+    mesh of every object of the run's object set (absolute paths). Per-object work (the ``labels``
+    policy's grasp labels, 17-60 s an object when not cached) then happens here, not inside the first
+    plans, where it would run past ``--plan-timeout``. In a worker it has its own limit (one hour)."""
+    prepare = getattr(policy, "prepare", None)
+    if not callable(prepare) or (isinstance(policy, PolicyWorker) and not policy.can_prepare):
+        return
+    from grasp_bench.scene.object_set import load_object_set
+    from grasp_bench.scene.suites import get_suite
+
+    name = config.bench.scene.object_set if config.suite == "pile" else get_suite(config.suite).object_set
+    prepare(tuple(str(spec.visual_mesh) for spec in load_object_set(name).objects))
 
 
 def _close_policy(policy) -> None:

@@ -89,7 +89,7 @@ def _serve(conn, factory) -> None:
     except (Exception, SystemExit) as exc:
         conn.send(_fault_reply(exc))
         return
-    conn.send(("ready", bool(getattr(plugin, "requires_privileged", False))))
+    conn.send(("ready", (bool(getattr(plugin, "requires_privileged", False)), callable(getattr(plugin, "prepare", None)))))
     while True:
         try:
             method, arguments = conn.recv()
@@ -119,9 +119,9 @@ class ProcessWorker:
         self.name = name or getattr(factory, "name", self.role.noun)
         self._process = self._conn = None
         self._seed = None
-        self.requires_privileged = self._start()
+        self.requires_privileged, self.can_prepare = self._start()
 
-    def _start(self) -> bool:
+    def _start(self) -> tuple[bool, bool]:
         # spawn, not fork: the caller's process holds a physics client and torch state a fork would copy
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
@@ -138,7 +138,7 @@ class ProcessWorker:
             raise PolicyError(f"{noun} {self.name!r} could not be built: {fault.type_name}: {fault}") from None
         if kind == "refused":
             raise payload[0]
-        return payload[0]
+        return payload[0]  # (requires_privileged, has a prepare method)
 
     def _receive(self, doing: str, timeout_s: float | None = None):
         """The worker's next reply within ``timeout_s`` (None: the call limit); the role's timeout or
@@ -162,14 +162,15 @@ class ProcessWorker:
             raise self.role.fault(*reply[1:])
         return reply
 
-    def _call(self, method: str, *arguments):
+    def _call(self, method: str, *arguments, timeout_s: float | None = None):
+        """``method(*arguments)`` in the worker within ``timeout_s`` (None: the call limit)."""
         if self._process is None:  # stopped by a timeout or a crash: a fresh plug-in, at the episode's seed
             self._start()
             if self._seed is not None and method != "reset":
                 self._conn.send(("reset", (self._seed,)))
                 self._receive("reset()")
         self._conn.send((method, arguments))
-        return self._receive(f"{method}()")[1]
+        return self._receive(f"{method}()", timeout_s)[1]
 
     def reset(self, seed: int | None) -> None:
         """Reset the plug-in with ``seed`` (kept: a restarted worker is reset with it again)."""
@@ -201,3 +202,18 @@ class PolicyWorker(ProcessWorker):
     def plan(self, observation):
         """The policy's ``plan(observation)``, within the time limit."""
         return self._call("plan", observation)
+
+    def prepare(self, mesh_paths: tuple[str, ...], timeout_s: float = 3600.0) -> None:
+        """The policy's optional ``prepare(mesh_paths)``, within ``timeout_s`` (s), not the plan limit;
+        nothing when the policy has none. A timeout or fault here is a PolicyError: the run cannot start."""
+        if not self.can_prepare:
+            return
+        try:
+            self._call("prepare", tuple(mesh_paths), timeout_s=timeout_s)
+        except PolicyTimeout:
+            raise PolicyError(f"policy {self.name!r} took over {timeout_s:g} s to prepare its "
+                              f"{len(mesh_paths)} objects and was stopped; what it cached on disk is kept, "
+                              f"so rerun the same command to go on") from None
+        except PolicyFault as fault:
+            raise PolicyError(f"policy {self.name!r} could not prepare its objects: {fault.type_name}: "
+                              f"{fault}") from None

@@ -37,6 +37,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -129,7 +130,7 @@ class ObjectLabels:
     def save(self, path: Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")  # two workers may write one label
         np.savez_compressed(tmp, points=self.points, scores=self.scores, widths=self.widths.astype(np.float16))
         tmp.replace(path)
         return path
