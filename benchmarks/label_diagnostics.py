@@ -8,7 +8,8 @@
 2. Mask survival: on delicate scene 0, seed 0 (the first benchmark frame), the positive label grasps
    (0 < mu <= 0.8) of each object that GraspNet's masks and our ExecutionModel keep.
 3. What a working grasp head looks like: the label-replay policy's 50 best grasps on the five seed-0
-   frames, as distinct approach views (of the 300 templates) and distinct widths (1 mm bins). The
+   frames, as distinct approach views (of the 300 templates) and distinct widths (1 mm bins), and the
+   views of the 50 best after GraspNet's NMS (``top50_views_nms``, with ``nms_kept`` survivors). The
    collapse thresholds (``simgraspnet.score.COLLAPSE_THRESHOLDS``) are set from these.
 
 Writes results/label_diagnostics.json. Labels are read from (or computed into) ``--label-dir``.
@@ -91,9 +92,13 @@ def label_replay_spread(label_dir: Path) -> dict:
         finally:
             env.close()
         top = grasps[np.arange(min(50, len(grasps)))]
+        kept = grasps.nms()
+        top_nms = kept[np.arange(min(50, len(kept)))]
         out[f"delicate-{scene}"] = {
             "top50_views": int(len(np.unique(np.argmax(-top.rotations[:, :, 0] @ views.T, axis=1)))),
             "top50_widths": int(len(np.unique(np.round(top.widths * 1000)))),
+            "top50_views_nms": int(len(np.unique(np.argmax(-top_nms.rotations[:, :, 0] @ views.T, axis=1)))),
+            "nms_kept": len(kept),
         }
     return out
 

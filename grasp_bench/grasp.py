@@ -128,6 +128,27 @@ class GraspSet:
         order = np.argsort(-self.scores, kind="stable")
         return GraspSet(self.array[order])
 
+    def nms(self, translation_m: float = 0.03, rotation_rad: float = np.pi / 6) -> "GraspSet":
+        """Greedy non-maximum suppression, best score first: a grasp is dropped when a kept one lies within
+        ``translation_m`` (m, centre distance) and ``rotation_rad`` (rad, the angle of the relative
+        rotation) of it. The defaults are GraspNet-1Billion's evaluation thresholds (3 cm, 30 deg; graspnetAPI
+        ``eval_scene``). Returns the kept grasps, sorted; any frame (both tests are frame-invariant)."""
+        ranked = self.sorted()
+        t, R = ranked.translations, ranked.rotations
+        # relative angle from the trace: cos(theta) = (tr(Ri^T Rj) - 1) / 2
+        cos_limit = np.cos(rotation_rad)
+        kept: list[int] = []
+        for i in range(len(ranked)):
+            if kept:
+                k = np.asarray(kept)
+                near = np.linalg.norm(t[k] - t[i], axis=1) < translation_m
+                if near.any():
+                    trace = np.einsum("nij,ij->n", R[k[near]], R[i])
+                    if ((trace - 1.0) / 2.0 > cos_limit).any():
+                        continue
+            kept.append(i)
+        return GraspSet(ranked.array[np.asarray(kept, dtype=int)]) if kept else GraspSet.empty()
+
     def transformed(self, T_new_camera: np.ndarray) -> "GraspSet":
         """The same grasps expressed in another frame: rows' R and t mapped by the 4x4 ``T_new_camera``."""
         T = np.asarray(T_new_camera, dtype=np.float64)

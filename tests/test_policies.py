@@ -418,3 +418,28 @@ def test_graspnet_rows_build_the_documented_gripper_frame():
     g.validate()
     np.testing.assert_allclose(g.rotations[:, :, 0], approach / np.linalg.norm(approach, axis=1, keepdims=True))
     np.testing.assert_allclose(np.cross(g.rotations[:, :, 0], g.rotations[:, :, 1]), g.rotations[:, :, 2], atol=1e-12)
+
+
+def test_graspset_nms_keeps_the_best_of_each_spot_and_orientation():
+    """GraspNet's NMS (3 cm, 30 deg): a worse grasp near a kept one in both place and orientation goes;
+    one far enough in either survives; the result is ranked and frame-invariant."""
+    from scipy.spatial.transform import Rotation
+
+    from grasp_bench.grasp import approach_to_rotation
+
+    R0 = approach_to_rotation(np.array([[0.0, 0.0, 1.0]]))[0]
+    turn = lambda deg: Rotation.from_euler("x", deg, degrees=True).as_matrix() @ R0  # noqa: E731
+    rotations = np.stack([R0, turn(10), turn(45), R0, R0])
+    translations = np.array([[0, 0, 0.5], [0.01, 0, 0.5], [0, 0.01, 0.5], [0.06, 0, 0.5], [0.02, 0, 0.5]])
+    g = GraspSet.from_components(scores=np.array([0.9, 0.8, 0.7, 0.6, 0.95]), widths=np.full(5, 0.04),
+                                 depths=np.full(5, 0.02), rotations=rotations, translations=translations,
+                                 object_ids=np.arange(5))
+    kept = g.nms()
+    # 4 (best) suppresses 0 (2 cm, same R) and 1 (1 cm from 0 but 2.2 cm from 4, 10 deg); 2 is 45 deg off;
+    # 3 is 4 cm from 4.
+    assert kept.object_ids.tolist() == [4, 2, 3]
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("zyx", [30, -20, 10], degrees=True).as_matrix()
+    T[:3, 3] = [0.1, -0.2, 0.3]
+    assert g.transformed(T).nms().object_ids.tolist() == [4, 2, 3]
+    assert len(GraspSet.empty().nms()) == 0

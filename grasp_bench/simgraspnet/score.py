@@ -19,6 +19,9 @@ that outputs one constant grasp passes the seed scores above and fails these.
 
 * ``top50_views``: distinct approach views (of the 300 templates) among the 50 best-scored grasps of a
   view, averaged over views;
+* ``top50_views_nms``: the same after GraspNet-1Billion's non-maximum suppression (3 cm, 30 deg;
+  ``GraspSet.nms``), as its AP protocol ranks: near-duplicate grasps of one spot count once, so a head
+  whose best scores pile onto one spot of one object is told apart from one that ranks few views anywhere;
 * ``widths_distinct`` / ``score_std``: distinct widths (1 mm bins) and the spread of the scores over all
   decoded grasps of a view, averaged over views; ``score_spearman``: rank correlation, over all labelled
   seeds, between the predicted score and the label score of the decoded grasp (``1.1 - mu`` where the
@@ -64,9 +67,9 @@ from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 
 # A checkpoint whose grasp heads fall below these on held-out views has collapsed (research/
 # neural_collapse.md: the old heads gave 1-2 views, ~1e-4 score spread, 1-4 widths). Set from the
-# label-replay policy on the delicate suite's seed-0 frames: its 50 best grasps span 11-19 of the 300
-# approach views (benchmarks/label_diagnostics.py), so a head with fewer than half of the least of those
-# has lost the view. Widths and scores of a working head vary with the object: over all its grasps, the
+# label-replay policy on the delicate suite's seed-0 frames: its 50 best grasps spanned 11-19 of the 300
+# approach views (15-19 in the rerun of benchmarks/label_diagnostics.py, results/label_diagnostics.json),
+# so a head with fewer than half of the least of those has lost the view. Widths and scores of a working head vary with the object: over all its grasps, the
 # first overfit GSNet (results/overfit_gsnet/) gave 22.6 distinct 1 mm widths per view.
 # A view head must also pick more than a handful of views over a view's seeds: every GSNet overfit run whose
 # heads failed in the closed loop gave 1-3 (seed_views_distinct), and the 50 grasps of label replay alone
@@ -102,6 +105,7 @@ class CheckpointScore:
     object_coverage: float
     objects: int
     top50_views: float = float("nan")
+    top50_views_nms: float = float("nan")
     widths_distinct: float = float("nan")
     score_std: float = float("nan")
     score_spearman: float = float("nan")
@@ -204,7 +208,7 @@ class _HeadTally:
 
     def __init__(self, lattice_masks: bool = False) -> None:
         self.lattice_masks = lattice_masks
-        self.views, self.widths, self.stds = [], [], []
+        self.views, self.views_nms, self.widths, self.stds = [], [], [], []
         self.pred_score, self.label_score, self.width_err = [], [], []
         self.top1_good, self.top1_chance, self.top5 = [], [], []
         self.valid: list[bool] = []
@@ -227,6 +231,7 @@ class _HeadTally:
         view_idx = np.argmax(pred.view_xyz.double().numpy() @ views.T, axis=1)
         top = np.argsort(-rows[:, 0], kind="stable")[:50]
         self.views.append(len(np.unique(view_idx[top])))
+        self.views_nms.append(len(np.unique(view_idx[_nms_order(rows)[:50]])))
         self.widths.append(len(np.unique(np.round(rows[:, 1] * 1000))))
         self.stds.append(float(rows[:, 0].std()))
 
@@ -277,6 +282,7 @@ class _HeadTally:
         rho = float(spearmanr(ps, ls).statistic) if len(ps) > 2 and ps.std() > 0 and ls.std() > 0 else float("nan")
         return {
             "top50_views": float(np.mean(self.views)) if self.views else float("nan"),
+            "top50_views_nms": float(np.mean(self.views_nms)) if self.views_nms else float("nan"),
             "widths_distinct": float(np.mean(self.widths)) if self.widths else float("nan"),
             "score_std": float(np.mean(self.stds)) if self.stds else float("nan"),
             "score_spearman": rho,
@@ -294,6 +300,15 @@ class _HeadTally:
         kinds = np.concatenate(self.top_kind) if self.top_kind else np.zeros(0, int)
         return {f"top50_{name}": float(np.mean(kinds == k)) if len(kinds) else float("nan")
                 for k, name in enumerate(_TOP_KINDS)}
+
+
+def _nms_order(rows: np.ndarray) -> np.ndarray:
+    """Indices (into ``rows``, GraspNet 17-column grasps) of the grasps GraspNet's NMS keeps, best first."""
+    from grasp_bench.grasp import OBJECT_ID, GraspSet
+
+    tagged = rows.astype(np.float64, copy=True)
+    tagged[:, OBJECT_ID] = np.arange(len(rows))  # the object-id column carries each row's index through the NMS
+    return GraspSet(tagged).nms().object_ids.astype(int)
 
 
 _TOP_KINDS = ("good_all", "collision_all", "unlabelled", "wrong_view", "empty_cell")
