@@ -3,7 +3,8 @@
     python benchmarks/plot_learning_curve.py RUN_DIR
 
 RUN_DIR holds ``losses.jsonl`` (``grasp-bench train``'s per-step rows) and ``score_step<N>.json`` files
-(``grasp-bench checkpoint score CKPT --data DIR > score_step<N>.json`` for the checkpoint of step N).
+(``grasp-bench checkpoint score CKPT --data DIR > score_step<N>.json`` for the checkpoint of step N;
+``grasp-bench train --keep-epochs`` keeps one per epoch).
 Writes ``RUN_DIR/learning_curve.png``: top, each loss part as a rolling mean over ``--window`` steps
 (log scale); bottom, the collapse diagnostics of each scored checkpoint (view-head top-1 good, share of
 decoded grasps that are label grasps, Spearman of score vs label score, object coverage, and the share of

@@ -497,6 +497,22 @@ def test_two_process_training_steps_resumes_and_refuses_another_process_count(ti
         train(tiny_dataset, ckpt, cfg, resume=True)
 
 
+def test_keep_epochs_keeps_each_epochs_checkpoint_across_a_resume(tiny_dataset, tmp_path):
+    """``keep_epochs`` copies the checkpoint of every completed epoch to ``NAME.stepN.SUFFIX`` (one view:
+    an epoch per step), also in the run that resumes, and the last copy is the final checkpoint."""
+    from grasp_bench.policies.neural.checkpoint import load_model
+    from grasp_bench.simgraspnet.train import TrainConfig, epoch_checkpoint_path, train
+
+    ckpt = tmp_path / "gsnet.tar"
+    cfg = TrainConfig(model="gsnet", steps=3, batch_size=1, num_points=1500, num_seeds=32)
+    train(tiny_dataset, ckpt, cfg, max_steps=2, keep_epochs=True)
+    assert epoch_checkpoint_path(ckpt, 2) == tmp_path / "gsnet.step2.tar"
+    assert sorted(p.name for p in tmp_path.glob("gsnet.step*")) == ["gsnet.step1.tar", "gsnet.step2.tar"]
+    train(tiny_dataset, ckpt, cfg, resume=True, keep_epochs=True)
+    assert epoch_checkpoint_path(ckpt, 3).read_bytes() == ckpt.read_bytes()
+    assert load_model(epoch_checkpoint_path(ckpt, 1)).family == "gsnet"
+
+
 def test_label_view_sampling_and_balanced_score_train(tiny_dataset, tmp_path):
     """The two training options of the sparse-label experiment run and log finite losses; an unknown
     view-sampling mode is a clear error."""

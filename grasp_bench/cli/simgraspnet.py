@@ -63,7 +63,7 @@ def _cmd_train(args) -> int:
         view_loss=args.view_loss,
     )
     summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps,
-                    max_minutes=args.max_minutes, processes=args.processes)
+                    max_minutes=args.max_minutes, processes=args.processes, keep_epochs=args.keep_epochs)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -109,6 +109,9 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimiser steps")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget: stop after the step that reaches it and save (resumable)")
+    p.add_argument("--keep-epochs", action="store_true",
+                   help="also keep each epoch's checkpoint as OUT-STEM.stepN.SUFFIX (N: optimiser steps), to score "
+                        "the learning curve afterwards")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_train)
     return p

@@ -27,6 +27,7 @@ import contextlib
 import json
 import logging
 import math
+import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -491,10 +492,19 @@ def log_path(ckpt: Path) -> Path:
     return ckpt.with_name(ckpt.name + ".losses.jsonl")
 
 
+def epoch_checkpoint_path(ckpt: Path, step: int) -> Path:
+    """Where ``keep_epochs`` keeps the checkpoint of the epoch that ended at optimiser step ``step``:
+    ``finegrasp.safetensors`` -> ``finegrasp.step412.safetensors`` (the suffix still names the format)."""
+    ckpt = Path(ckpt)
+    return ckpt.with_name(f"{ckpt.stem}.step{step}{ckpt.suffix}")
+
+
 def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool = False, progress: bool = False,
-          max_steps: int | None = None, max_minutes: float | None = None, processes: int = 1) -> dict:
+          max_steps: int | None = None, max_minutes: float | None = None, processes: int = 1,
+          keep_epochs: bool = False) -> dict:
     """Train and write ``out`` (official key layout, via ``save_checkpoint``) after every epoch, the optimiser
-    state beside it (``out.train_state.pt``) and one JSON row per step to ``out.losses.jsonl``. ``resume``
+    state beside it (``out.train_state.pt``) and one JSON row per step to ``out.losses.jsonl``;
+    ``keep_epochs`` also keeps a copy of each completed epoch's checkpoint (``epoch_checkpoint_path``). ``resume``
     continues from both files. ``max_steps`` (optimiser steps) and ``max_minutes`` (wall clock of this call)
     stop early and save; the schedule stays the one ``config.epochs`` sets. Returns a summary dict.
 
@@ -505,7 +515,7 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
     if not (isinstance(processes, int) and processes >= 1):
         raise ConfigError(f"processes must be an int >= 1, got {processes!r}")
     if processes == 1:
-        return _train_rank(0, 1, None, data, out, config, resume, progress, max_steps, max_minutes)
+        return _train_rank(0, 1, None, data, out, config, resume, progress, max_steps, max_minutes, keep_epochs)
     import tempfile
 
     import torch.multiprocessing as mp
@@ -518,7 +528,7 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
         summary_file = Path(tmp) / "summary.json"
         mp.spawn(_train_worker, nprocs=processes, join=True,
                  args=(processes, rendezvous, str(summary_file), data, out, config, resume, progress, max_steps,
-                       max_minutes))
+                       max_minutes, keep_epochs))
         return json.loads(summary_file.read_text())
 
 
@@ -535,7 +545,7 @@ def _train_worker(rank: int, world: int, rendezvous: str, summary_file: str, *ar
 
 
 def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, resume: bool, progress: bool,
-                max_steps: int | None, max_minutes: float | None) -> dict:
+                max_steps: int | None, max_minutes: float | None, keep_epochs: bool = False) -> dict:
     """The training loop of one process (``dist`` is torch.distributed when ``world`` > 1, else None)."""
     from tqdm import tqdm
 
@@ -644,6 +654,8 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
                             "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": torch_states,
                             "sample_rngs": sample_states, "processes": world, "config": asdict(cfg)},
                            _state_path(out))
+                if keep_epochs and finished:
+                    shutil.copyfile(out, epoch_checkpoint_path(out, step))
             if stopped:
                 break
     torch.set_num_threads(threads)
