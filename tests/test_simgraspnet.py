@@ -528,6 +528,41 @@ def test_label_view_sampling_and_balanced_score_train(tiny_dataset, tmp_path):
     assert summary["total_steps"] == 2 and all(np.isfinite(r["score"]) for r in rows)
 
 
+def test_mixed_view_sampling_and_table_negatives_train(tiny_dataset, tmp_path):
+    """``mixed`` view sampling and table negatives (the score-head supervision of the ranking experiment)
+    train EconomicGrasp with finite losses, and the same seed gives the same losses twice."""
+    from grasp_bench.simgraspnet.train import TrainConfig, log_path, train
+
+    cfg = TrainConfig(model="economicgrasp", steps=2, batch_size=1, num_points=1500, num_seeds=32,
+                      view_sampling="mixed", table_negatives=True, view_loss="softmax")
+    logs = []
+    for name in ("a", "b"):
+        ckpt = tmp_path / name / "eco.safetensors"
+        assert train(tiny_dataset, ckpt, cfg)["total_steps"] == 2
+        logs.append([json.loads(line) for line in log_path(ckpt).read_text().splitlines()])
+    assert all(np.isfinite(r["score"]) and np.isfinite(r["angle"]) for r in logs[0])
+    assert [r["score"] for r in logs[0]] == [r["score"] for r in logs[1]]
+
+
+def test_table_negatives_add_table_seeds_to_the_score_loss(tiny_dataset):
+    """With table negatives, seeds on the table (an untrained network puts some there) enter the score
+    loss as "no grasp"; the other losses of the same draw are unchanged."""
+    from grasp_bench.policies.neural.models import build_model
+    from grasp_bench.simgraspnet.train import SimGraspNetDataset, TrainConfig, training_loss
+
+    dataset = SimGraspNetDataset(tiny_dataset)
+    parts = []
+    for negatives in (False, True):
+        cfg = TrainConfig(model="finegrasp", num_points=1500, num_seeds=64, table_negatives=negatives)
+        torch.manual_seed(0)
+        model = build_model("finegrasp").train()
+        sample = dataset.sample(0, 1500, "scene", np.random.default_rng(0))
+        _, p = training_loss(model, sample, cfg, torch.Generator().manual_seed(0))
+        parts.append(p)
+    assert parts[0]["score"] != parts[1]["score"]
+    assert parts[0]["angle"] == parts[1]["angle"] and parts[0]["view"] == parts[1]["view"]
+
+
 def test_lattice_targets_decode_to_grasps_that_pass_their_own_mask(tiny_dataset):
     """Labels written in GSNet's output format (the seed, its template view, the best lattice-good cell),
     decoded by ``GSNet.decode`` and placed in the world as the policy places them, are free of collision

@@ -60,7 +60,7 @@ def _cmd_train(args) -> int:
         num_points=args.num_points, num_seeds=args.num_seeds, seed=args.seed, schedule=args.schedule,
         device=args.device if args.device != "auto" else ("cuda" if _cuda() else "cpu"),
         view_sampling=args.view_sampling, balanced_score=args.balanced_score, lattice_masks=args.lattice_masks,
-        view_loss=args.view_loss,
+        view_loss=args.view_loss, table_negatives=args.table_negatives,
     )
     summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps,
                     max_minutes=args.max_minutes, processes=args.processes, keep_epochs=args.keep_epochs)
@@ -92,14 +92,17 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--num-points", type=int, default=20000, help="points per view (a few thousand on CPU)")
     p.add_argument("--num-seeds", type=int, default=1024, help="seeds per view (fewer on CPU)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--view-sampling", choices=("predicted", "label"), default="predicted",
-                   help="view the grasp heads train on: the network's (papers) or drawn from the label views")
+    p.add_argument("--view-sampling", choices=("predicted", "label", "mixed"), default="predicted",
+                   help="view the grasp heads train on: the network's (papers), drawn from the label views, or "
+                        "either with even odds per labelled seed (TrainConfig.view_sampling)")
     p.add_argument("--view-loss", choices=("regression", "softmax"), default="regression",
                    help="view head loss: the papers' smooth-L1 regression of 300 view scores, or cross-entropy "
                         "of their softmax against the label view graspness (TrainConfig.view_loss)")
     p.add_argument("--lattice-masks", action="store_true",
                    help="mask each seed's grasp targets as the network expresses them (its camera template view "
                         "and 15-degree bin, at the seed), not as the object-frame label they were re-indexed from")
+    p.add_argument("--table-negatives", action="store_true",
+                   help="EconomicGrasp/FineGrasp: teach the score head 'no grasp' on seeds that lie on the table")
     p.add_argument("--balanced-score", action="store_true",
                    help="GSNet: weight label-grasp and empty cells equally in the score loss")
     p.add_argument("--processes", type=int, default=1,

@@ -94,8 +94,12 @@ class TrainConfig:
     view_sampling: str = "predicted"
     """Which view a seed's grasp heads train on: ``predicted`` (GSNet/ECO: drawn from the network's own
     min-max-normalised view scores) or ``label`` (a seed with any labelled view draws it from its label
-    view graspness). Our execution-model masks leave about 0.2 % of label grasps, so predicted views are
-    nearly always empty and the grasp heads see almost only "no grasp" targets."""
+    view graspness) or ``mixed`` (each labelled seed draws from its label views with probability
+    :data:`MIXED_LABEL_SHARE`, else keeps the network's own draw). Our execution-model masks leave about
+    0.2 % of label grasps, so predicted views are nearly always empty and the grasp heads see almost only
+    "no grasp" targets. With ``label`` the reverse holds: the score head of a labelled seed only ever sees
+    views that hold a grasp, so nothing teaches it to score the wrong view that inference's argmax picks
+    low; ``mixed`` shows it both."""
     view_loss: str = "regression"
     """How the view head is taught: ``regression`` (the papers: smooth L1 of all 300 view scores towards the
     min-max-normalised label view graspness, weight 100) or ``softmax`` (cross-entropy of the softmax over
@@ -113,6 +117,11 @@ class TrainConfig:
     balanced_score: bool = False
     """GSNet: average the score loss over label-grasp cells and empty cells separately, then weight the
     two equally (the paper's loss is one mean over all cells, dominated by empty ones here)."""
+    table_negatives: bool = False
+    """EconomicGrasp / FineGrasp: also teach the score head "no grasp" (class 0) on seeds that lie on the
+    table (segmentation 0). Their score loss otherwise covers only seeds with a label point within 5 mm,
+    so a seed the graspness head wrongly puts on the table is never told it holds nothing (GSNet's loss
+    already covers every seed)."""
 
     def __post_init__(self) -> None:
         if self.model not in PAPER_SCHEDULES:
@@ -126,8 +135,8 @@ class TrainConfig:
                 raise ConfigError(f"TrainConfig.{name} must be >= 1")
         if self.view_loss not in ("regression", "softmax"):
             raise ConfigError(f"--view-loss must be regression or softmax, got {self.view_loss!r}")
-        if self.view_sampling not in ("predicted", "label"):
-            raise ConfigError(f"--view-sampling must be predicted or label, got {self.view_sampling!r}")
+        if self.view_sampling not in ("predicted", "label", "mixed"):
+            raise ConfigError(f"--view-sampling must be predicted, label or mixed, got {self.view_sampling!r}")
         if self.steps is not None and int(self.steps) < 1:
             raise ConfigError(f"TrainConfig.steps must be >= 1 (or None for --epochs), got {self.steps!r}")
 
@@ -139,6 +148,7 @@ class TrainConfig:
 
 
 WARMUP_FRACTION = 0.1  # FineGrasp: 1 warm-up epoch of 10
+MIXED_LABEL_SHARE = 0.5  # --view-sampling mixed: share of labelled seeds whose grasp heads train on a label view
 
 
 def lr_factor(schedule: str, epoch: float, epochs: int) -> float:
@@ -411,9 +421,11 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
     view_idx = torch.multinomial((vs + 1e-8).cpu(), 1, generator=generator).squeeze(1).to(dev)
     seed_np = seed_xyz.detach().cpu().double().numpy()
     labels = _seed_labels(sample, seed_np, view_idx.cpu().numpy())
-    if config.view_sampling == "label":
+    if config.view_sampling in ("label", "mixed"):
         lv = torch.from_numpy(labels["view"])
         has = (lv.max(dim=1).values > 0) & torch.from_numpy(labels["valid"])
+        if config.view_sampling == "mixed":
+            has &= torch.rand(len(has), generator=generator) < MIXED_LABEL_SHARE
         if has.any():
             drawn = torch.multinomial(lv[has], 1, generator=generator).squeeze(1)
             view_idx = view_idx.cpu().clone()
@@ -465,10 +477,11 @@ def training_loss(model, sample: dict, config: TrainConfig, generator: torch.Gen
         # supervise angle and depth); training on them teaches the head to predict "none" everywhere, which
         # decodes to a 5 cm deep grasp. A seed whose view has no grasp still supervises the score (class 0).
         has = valid & (angle < NUM_ANGLES)
-        if valid.any():
+        scored = valid | (obj_label[pick] == 0) if config.table_negatives else valid  # table seeds: class 0
+        if scored.any():
             losses["angle"] = F.cross_entropy(head["angle"].T[has], angle[has]) if has.any() else zero
             losses["depth"] = F.cross_entropy(head["depth"].T[has], depth[has]) if has.any() else zero
-            losses["score"] = F.cross_entropy(head["score"].T[valid], s_cls[valid])
+            losses["score"] = F.cross_entropy(head["score"].T[scored], s_cls[scored])
             wm = valid & (s > 0)
             losses["width"] = F.smooth_l1_loss(head["width"][0][wm], w[wm] * 10) if wm.any() else zero
         else:
