@@ -407,6 +407,7 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     assert 0 < s.label_view_seeds <= 1 and 0 <= s.top50_good <= 1 and 0 <= s.top50_collision <= 1
     shares = [s.top50_good_all, s.top50_collision_all, s.top50_unlabelled, s.top50_wrong_view, s.top50_empty_cell]
     assert all(0 <= v <= 1 for v in shares) and abs(sum(shares) - 1) < 1e-9  # every one of the 50 is placed
+    assert 0 < s.seeds_table < 1 and 0 <= s.top50_table <= 1  # every point is "object": seeds reach the table
     lattice = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1, lattice_masks=True)
     assert lattice.objectness_recall == s.objectness_recall and 0 <= lattice.top50_good <= 1
     assert s.views == 1 and s.points == 2000 and 0 < s.object_fraction < 1

@@ -47,7 +47,8 @@ Where the rest of the 50 come from, each a share of all 50 (with ``top50_good_al
 point within 5 mm, or a label point none of whose views holds a collision-free grasp): the graspness head
 put a seed there and the score head rated it anyway; ``top50_wrong_view``, seeds with labelled views whose
 decoded view is not one of them; ``top50_empty_cell``, the right view but an (angle, depth) cell with no
-label grasp.
+label grasp. ``top50_table`` (a share of all 50, overlapping the classes above) and ``seeds_table`` (a share
+of all seeds): seeds on a table point (segmentation 0), where no grasp exists.
 
 ``object_fraction`` (the share of object points) is the accuracy of calling every point table. Run on views
 the model has not trained on (``dataset make`` with other seeds) to measure generalisation.
@@ -60,6 +61,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from grasp_bench.errors import ConfigError
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
@@ -124,6 +126,8 @@ class CheckpointScore:
     top50_unlabelled: float = float("nan")
     top50_wrong_view: float = float("nan")
     top50_empty_cell: float = float("nan")
+    top50_table: float = float("nan")
+    seeds_table: float = float("nan")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -214,6 +218,7 @@ class _HeadTally:
         self.valid: list[bool] = []
         self.top_good, self.top_coll, self.seed_views, self.label_dense = [], [], [], []
         self.top_kind: list[np.ndarray] = []  # per view, the _TOP_KINDS index of each of the 50 best
+        self.top_table, self.seed_table = [], []  # per view, table-point flags of the 50 best and of all seeds
 
     def add(self, model, sample: dict, voxels) -> None:
         from grasp_bench.policies.neural.models import NUM_DEPTH
@@ -236,6 +241,9 @@ class _HeadTally:
         self.stds.append(float(rows[:, 0].std()))
 
         seed_xyz = pred.seed_xyz.double().numpy()
+        on_table = sample["segmentation"][cKDTree(sample["points"]).query(seed_xyz, k=1)[1]] == 0
+        self.top_table.append(on_table[top])
+        self.seed_table.append(on_table)
         labels = _seed_labels(sample, seed_xyz, view_idx)
         if self.lattice_masks:
             from grasp_bench.simgraspnet.train import lattice_collision
@@ -293,6 +301,7 @@ class _HeadTally:
             "top50_good": mean(self.top_good), "top50_collision": mean(self.top_coll),
             "seed_views_distinct": float(np.mean(self.seed_views)) if self.seed_views else float("nan"),
             "label_view_seeds": float(np.mean(self.label_dense)) if self.label_dense else float("nan"),
+            "top50_table": mean(self.top_table), "seeds_table": mean(self.seed_table),
             **self._kind_shares(),
         }
 
