@@ -1,11 +1,14 @@
 """Where the top of an ECO/FineGrasp ranking comes from, under ranking variants (a diagnostic).
 
-    python benchmarks/top_ranking_variants.py CKPT DATA VIEWS K [raw|expected|trainbn]
+    python benchmarks/top_ranking_variants.py CKPT DATA VIEWS K [raw|expected|trainbn|viewprob]
 
 Per view of the SimGraspNet folder DATA, the K best-scored decoded grasps are sorted into classes by their
 labels (as ``checkpoint score``'s top-50 classes, with the unlabelled class tested first), printed as
 counts and shares. ``raw``: ECO's raw-logit score sum (the official decode); ``expected``: the expected
-score class under the softmax; ``trainbn``: BatchNorm on each view's own statistics (train mode).
+score class under the softmax; ``trainbn``: BatchNorm on each view's own statistics (train mode);
+``viewprob``: the expected score class times the view head's softmax probability of the decoded view (the
+grasp's quality if its view is right, times how sure the view head is of that view). Run it on views no model trained on and that are not
+the benchmark's layouts (``dataset make`` with another seed) before trusting a variant.
 """
 import sys, numpy as np, torch
 from grasp_bench.policies.neural.checkpoint import load_model
@@ -37,9 +40,12 @@ for index in np.linspace(0, len(ds) - 1, nviews).round().astype(int):
     from scipy.spatial import cKDTree
     nn = cKDTree(s["points"]).query(seed)[1]
     on_obj = s["objectness"][nn] > 0
-    if mode == "expected":
+    if mode in ("expected", "viewprob"):
         p = torch.softmax(pred.head["score"].double(), dim=0).numpy()
         rows[:, 0] = (np.array([0, .2, .4, .6, .8, 1.0])[:, None] * p).sum(0)
+    if mode == "viewprob":
+        prob = torch.softmax(pred.view_scores.double(), dim=1).numpy()
+        rows[:, 0] *= prob[np.arange(len(vidx)), vidx]
     top = np.argsort(-rows[:, 0], kind="stable")[:k]
     for i in top:
         if not lab["valid"][i]:

@@ -99,7 +99,9 @@ class TrainConfig:
     0.2 % of label grasps, so predicted views are nearly always empty and the grasp heads see almost only
     "no grasp" targets. With ``label`` the reverse holds: the score head of a labelled seed only ever sees
     views that hold a grasp, so nothing teaches it to score the wrong view that inference's argmax picks
-    low; ``mixed`` shows it both."""
+    low; ``mixed`` shows it both. Measured on FineGrasp (400 piles, 2000 steps): ``mixed`` raised that
+    average ranking on held-out piles but put fewer label grasps among the 50 best, and the closed loop
+    followed the top (docs/neural_collapse.md); ``label`` stays the recipe."""
     view_loss: str = "regression"
     """How the view head is taught: ``regression`` (the papers: smooth L1 of all 300 view scores towards the
     min-max-normalised label view graspness, weight 100) or ``softmax`` (cross-entropy of the softmax over
