@@ -281,3 +281,31 @@ def test_ctrl_c_stops_dataset_make_and_its_workers_within_seconds(tmp_path):
     assert "rerun the same command to continue" in err and "Traceback" not in err
     assert not [w for w in started if os.path.exists(f"/proc/{w}")], "workers left running"
     assert not list(out.glob("labels/*.npz")) or all(p.stat().st_size > 0 for p in out.glob("labels/*.npz"))
+
+
+def test_a_worker_started_under_workers_ignore_sigint_sleeps_through_ctrl_c():
+    """The race behind a flaky Ctrl-C test: a SIGINT that reaches a spawn worker while it is still
+    importing raised KeyboardInterrupt there and printed its traceback. A worker started inside
+    ``workers_ignore_sigint`` inherits the ignored signal, so the same SIGINT, sent at once, changes
+    nothing; the parent's own handler is back after the block."""
+    import os
+    import signal
+    import time
+    from multiprocessing import get_context
+
+    from grasp_bench.signals import workers_ignore_sigint
+
+    before = signal.getsignal(signal.SIGINT)
+    with workers_ignore_sigint():
+        worker = get_context("spawn").Process(target=time.sleep, args=(2.0,))
+        worker.start()
+    assert signal.getsignal(signal.SIGINT) is before
+    os.kill(worker.pid, signal.SIGINT)  # during the worker's start-up, as a terminal's Ctrl-C would be
+    worker.join(30)
+    assert worker.exitcode == 0
+    control = get_context("spawn").Process(target=time.sleep, args=(2.0,))
+    control.start()
+    time.sleep(1.0)  # started without the block, the same signal interrupts it
+    os.kill(control.pid, signal.SIGINT)
+    control.join(30)
+    assert control.exitcode not in (0, None)

@@ -12,10 +12,8 @@ memory for the ones before it. The file is therefore the serial run's file, timi
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
 import signal
-import threading
 import traceback
 from collections.abc import Callable
 from multiprocessing.connection import wait
@@ -25,23 +23,9 @@ from grasp_bench.errors import GraspBenchError
 from grasp_bench.protocol.runner import (RunConfig, _open_rows, _suite_scenes, make_env, prepare_policy, run_episode,
                                          write_summary)
 from grasp_bench.protocol.worker import PolicyWorker
+from grasp_bench.signals import sigint_deferred, workers_ignore_sigint
 
 __all__ = ["run_suite_jobs"]
-
-
-@contextlib.contextmanager
-def _sigint_deferred():
-    """Hold a Ctrl-C that arrives inside the block until the block ends (POSIX, main thread; elsewhere a
-    no-op). Each row is made durable on its own (an fsync per row), so an interrupt between an episode's
-    attempt rows and its episode row would otherwise leave half an episode in a parallel run's file."""
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _raise_system_exit(signum, frame):
@@ -105,7 +89,8 @@ def run_suite_jobs(policy_spec, config: RunConfig, out_dir: Path, jobs: int, *, 
         for _ in range(min(jobs, len(planned))):
             parent, child = context.Pipe()
             process = context.Process(target=_play, args=(child, policy_spec, config))
-            process.start()
+            with workers_ignore_sigint():  # Ctrl-C is the parent's, even while the worker still imports
+                process.start()
             child.close()
             workers.append(parent)
             processes.append(process)
@@ -137,7 +122,7 @@ def run_suite_jobs(policy_spec, config: RunConfig, out_dir: Path, jobs: int, *, 
                     scene, seed, rows = payload
                     finished[(scene, seed)] = rows
             while written < len(planned) and planned[written] in finished:
-                with _sigint_deferred():  # an episode's rows reach the file whole, or not at all
+                with sigint_deferred():  # an episode's rows reach the file whole, or not at all
                     for row in finished.pop(planned[written]):
                         writer.write(row)
                         callback = on_attempt if row["kind"] == "attempt" else on_episode

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from grasp_bench.errors import GraspBenchError, PolicyError
+from grasp_bench.signals import workers_ignore_sigint
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,8 @@ class ProcessWorker:
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
         self._process = context.Process(target=_serve, args=(child, self._factory), daemon=True)
-        self._process.start()
+        with workers_ignore_sigint():  # Ctrl-C is the caller's, even while the worker still imports
+            self._process.start()
         child.close()
         noun = self.role.noun
         try:

@@ -580,6 +580,7 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
     from tqdm import tqdm
 
     from grasp_bench.scene.object_set import load_object_set
+    from grasp_bench.signals import workers_ignore_sigint
 
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ConfigError(f"jobs must be an int >= 1, got {jobs!r}")
@@ -595,13 +596,16 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
         names = sorted({n for i in todo for n in scene_spec(config, i).objects})
         label_args = [(object_set.get(n).visual_mesh, label_dir, config.labels, n) for n in names]
         # spawn: workers must not inherit a parent's simulator or torch thread pools.
+        # The workers start at a map's submits: there, so that Ctrl-C is the parent's alone.
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
-            for _ in tqdm(pool.map(_label_job, label_args), total=len(label_args), desc="object labels",
-                          disable=not progress):
+            with workers_ignore_sigint():
+                labelled = pool.map(_label_job, label_args)
+            for _ in tqdm(labelled, total=len(label_args), desc="object labels", disable=not progress):
                 pass
             scene_args = [(out, i, config, label_dir) for i in todo]
-            for _ in tqdm(pool.map(_scene_job, scene_args), total=len(scene_args), desc="scenes",
-                          disable=not progress):
+            with workers_ignore_sigint():
+                made = pool.map(_scene_job, scene_args)
+            for _ in tqdm(made, total=len(scene_args), desc="scenes", disable=not progress):
                 pass
     (out / "dataset.json").write_text(json.dumps({"format": "simgraspnet-1", "config": config.to_dict(),
                                                   "scenes": [f"scene_{i:04d}" for i in range(config.num_scenes)]},
