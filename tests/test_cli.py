@@ -295,17 +295,22 @@ def test_a_worker_started_under_workers_ignore_sigint_sleeps_through_ctrl_c():
 
     from grasp_bench.signals import workers_ignore_sigint
 
-    before = signal.getsignal(signal.SIGINT)
-    with workers_ignore_sigint():
-        worker = get_context("spawn").Process(target=time.sleep, args=(2.0,))
-        worker.start()
-    assert signal.getsignal(signal.SIGINT) is before
-    os.kill(worker.pid, signal.SIGINT)  # during the worker's start-up, as a terminal's Ctrl-C would be
-    worker.join(30)
-    assert worker.exitcode == 0
-    control = get_context("spawn").Process(target=time.sleep, args=(2.0,))
-    control.start()
-    time.sleep(1.0)  # started without the block, the same signal interrupts it
-    os.kill(control.pid, signal.SIGINT)
-    control.join(30)
-    assert control.exitcode not in (0, None)
+    # A shell's background job (`cmd &`) starts with SIGINT ignored, and children inherit that: give this
+    # process Python's own handler, which a spawned child does not inherit, so the control is meaningful.
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with workers_ignore_sigint():
+            worker = get_context("spawn").Process(target=time.sleep, args=(2.0,))
+            worker.start()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        os.kill(worker.pid, signal.SIGINT)  # during the worker's start-up, as a terminal's Ctrl-C would be
+        worker.join(30)
+        assert worker.exitcode == 0
+        control = get_context("spawn").Process(target=time.sleep, args=(2.0,))
+        control.start()
+        time.sleep(1.0)  # started without the block, the same signal interrupts it
+        os.kill(control.pid, signal.SIGINT)
+        control.join(30)
+        assert control.exitcode not in (0, None)
+    finally:
+        signal.signal(signal.SIGINT, outer)
