@@ -7,8 +7,9 @@ labels (as ``checkpoint score``'s top-50 classes, with the unlabelled class test
 counts and shares. ``raw``: ECO's raw-logit score sum (the official decode); ``expected``: the expected
 score class under the softmax; ``trainbn``: BatchNorm on each view's own statistics (train mode);
 ``viewprob``: the expected score class times the view head's softmax probability of the decoded view (the
-grasp's quality if its view is right, times how sure the view head is of that view). Run it on views no model trained on and that are not
-the benchmark's layouts (``dataset make`` with another seed) before trusting a variant.
+grasp's quality if its view is right, times how sure the view head is of that view). Run it on views no
+model trained on and that are not the benchmark's layouts (``dataset make`` with another seed) before
+trusting a variant.
 """
 import sys, numpy as np, torch
 from grasp_bench.policies.neural.checkpoint import load_model

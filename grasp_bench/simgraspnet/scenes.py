@@ -596,7 +596,7 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
         names = sorted({n for i in todo for n in scene_spec(config, i).objects})
         label_args = [(object_set.get(n).visual_mesh, label_dir, config.labels, n) for n in names]
         # spawn: workers must not inherit a parent's simulator or torch thread pools.
-        # The workers start at a map's submits: there, so that Ctrl-C is the parent's alone.
+        # The pool starts its workers inside a map's submits; started there, they leave Ctrl-C to the parent.
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
             with workers_ignore_sigint():
                 labelled = pool.map(_label_job, label_args)
