@@ -1,13 +1,15 @@
 """Where the top of an ECO/FineGrasp ranking comes from, under ranking variants (a diagnostic).
 
-    python benchmarks/top_ranking_variants.py CKPT DATA VIEWS K [raw|expected|trainbn|viewprob]
+    python benchmarks/top_ranking_variants.py CKPT DATA VIEWS K [raw|expected|trainbn|viewprob|graspness|expected_graspness]
 
 Per view of the SimGraspNet folder DATA, the K best-scored decoded grasps are sorted into classes by their
 labels (as ``checkpoint score``'s top-50 classes, with the unlabelled class tested first), printed as
 counts and shares. ``raw``: ECO's raw-logit score sum (the official decode); ``expected``: the expected
 score class under the softmax; ``trainbn``: BatchNorm on each view's own statistics (train mode);
 ``viewprob``: the expected score class times the view head's softmax probability of the decoded view (the
-grasp's quality if its view is right, times how sure the view head is of that view). Run it on views no
+grasp's quality if its view is right, times how sure the view head is of that view); ``graspness``: the
+graspness head's value at the seed alone; ``expected_graspness``: the expected score class times that
+graspness (clipped at 0), so a seed the graspness head doubts sinks even if its grasp head is sure. Run it on views no
 model trained on and that are not the benchmark's layouts (``dataset make`` with another seed) before
 trusting a variant.
 """
@@ -20,6 +22,9 @@ torch.set_num_threads(1)
 ckpt, data, nviews, k = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 mode = sys.argv[5] if len(sys.argv) > 5 else "raw"
 model = load_model(ckpt).eval()
+captured = {}
+# The seed's graspness is not part of SeedPrediction; keep the graspable head's output of each forward.
+model.graspable.register_forward_hook(lambda module, args, out: captured.update(g=out[0].detach()))
 if mode == "trainbn":
     model.train()
 ds = SimGraspNetDataset(data)
@@ -41,9 +46,14 @@ for index in np.linspace(0, len(ds) - 1, nviews).round().astype(int):
     from scipy.spatial import cKDTree
     nn = cKDTree(s["points"]).query(seed)[1]
     on_obj = s["objectness"][nn] > 0
-    if mode in ("expected", "viewprob"):
+    if mode in ("expected", "viewprob", "expected_graspness"):
         p = torch.softmax(pred.head["score"].double(), dim=0).numpy()
         rows[:, 0] = (np.array([0, .2, .4, .6, .8, 1.0])[:, None] * p).sum(0)
+    if mode in ("graspness", "expected_graspness"):
+        # seeds are cloud points: find each one's index to read its graspness (channel 2 of the head)
+        pick = cKDTree(s["points"]).query(seed)[1]
+        graspness = np.clip(captured["g"][2].double().numpy()[pick], 0.0, None)
+        rows[:, 0] = graspness if mode == "graspness" else rows[:, 0] * graspness
     if mode == "viewprob":
         prob = torch.softmax(pred.view_scores.double(), dim=1).numpy()
         rows[:, 0] *= prob[np.arange(len(vidx)), vidx]

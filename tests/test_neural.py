@@ -463,6 +463,36 @@ def test_mask_fallback_ranks_rejected_grasps_after_every_kept_one(models, scene,
         GSNetConfig(mask_fallback=True)
 
 
+def test_graspness_ranking_reorders_the_same_grasps_by_the_graspness_head_at_their_seeds(models, scene):
+    """``ranking="graspness"`` returns the decoded grasps unchanged but scored by the graspness head's
+    value at each grasp's seed (read here from the head's own output, by a hook), every one above the
+    threshold the seeds were drawn with; an unknown ranking is a clear error naming the choices."""
+    from scipy.spatial import cKDTree
+
+    from grasp_bench.errors import ConfigError
+    from policies.neural.models import GRASPNESS_THRESHOLD
+
+    model = models["finegrasp"]
+    plain = FineGraspPolicy(FineGraspConfig(seed=0), model=model).plan(scene)
+    heads = []
+    hook = model.graspable.register_forward_hook(lambda module, args, out: heads.append(out[0].detach()))
+    policy = FineGraspPolicy(FineGraspConfig(seed=0, ranking="graspness"), model=model)
+    try:
+        ranked = policy.plan(scene)
+    finally:
+        hook.remove()
+    policy.reset(0)
+    points, _ = policy.sample_points(scene)
+    assert len(ranked) == len(plain) and np.all(np.diff(ranked.scores) <= 0)
+    key = lambda arr: sorted(tuple(r) for r in np.round(arr[:, 1:], 9))  # everything but the score
+    assert key(ranked.array) == key(plain.array)
+    seed_index = cKDTree(points).query(ranked.translations)[1]
+    np.testing.assert_allclose(ranked.scores, heads[0][2].double().numpy()[seed_index], rtol=1e-6)
+    assert ranked.scores.min() > GRASPNESS_THRESHOLD
+    with pytest.raises(ConfigError, match="ranking is one of score, graspness"):
+        FineGraspConfig(ranking="objectness")
+
+
 def test_backbone_keeps_me_grid_alignment_and_is_deterministic_with_threads(models):
     """Shifting a cloud by 16 voxels (the total stride) leaves every feature unchanged, as on ME's
     floor-aligned grid; the backbone gives the same answer when the caller runs 2 threads."""

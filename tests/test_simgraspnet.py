@@ -393,7 +393,8 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     from grasp_bench.cli import main
     from grasp_bench.policies.neural.checkpoint import save_checkpoint
     from grasp_bench.policies.neural.models import build_model
-    from grasp_bench.simgraspnet.score import score_checkpoint
+    from grasp_bench.errors import ConfigError
+    from grasp_bench.simgraspnet.score import collapse_failures, score_checkpoint
 
     torch.manual_seed(0)
     model = build_model("gsnet")
@@ -410,6 +411,12 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     assert 0 < s.seeds_table < 1 and 0 <= s.top50_table <= 1  # every point is "object": seeds reach the table
     lattice = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1, lattice_masks=True)
     assert lattice.objectness_recall == s.objectness_recall and 0 <= lattice.top50_good <= 1
+    # Ranked by graspness, which is 1 at every point, every grasp scores the same: no spread, caught.
+    flat = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1, ranking="graspness")
+    assert flat.score_std == 0.0 and s.score_std > 0 and flat.objectness_recall == s.objectness_recall
+    assert any(line.startswith("score_std") for line in collapse_failures(flat))
+    with pytest.raises(ConfigError, match="ranking must be one of score, graspness"):
+        score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1, ranking="width")
     assert s.views == 1 and s.points == 2000 and 0 < s.object_fraction < 1
     assert s.objectness_recall == 1.0 and s.seed_recall == 1.0
     assert s.objects >= 1 and s.object_coverage == 1.0  # every graspable object has seeds
@@ -418,7 +425,10 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     path = save_checkpoint(model, tmp_path / "all.safetensors")
     assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["family"] == "gsnet" and out["objectness_recall"] == 1.0
+    assert out["family"] == "gsnet" and out["objectness_recall"] == 1.0 and out["ranking"] == "score"
+    assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000",
+                 "--views", "1", "--ranking", "graspness"]) == 0
+    assert json.loads(capsys.readouterr().out)["score_std"] == 0.0
 
 
 def test_economic_heads_are_never_taught_the_no_grasp_classes(tiny_dataset, tmp_path):

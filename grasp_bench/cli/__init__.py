@@ -284,9 +284,10 @@ def cmd_checkpoint_score(args) -> int:
     model = load_model(Path(args.path))
     points = args.num_points or (15000 if model.family == "gsnet" else 20000)  # the policies' defaults
     score = score_checkpoint(model, Path(args.data), points, args.graspness, args.views, args.seed,
-                             lattice_masks=args.lattice_masks)
+                             lattice_masks=args.lattice_masks, ranking=args.ranking)
     print(json.dumps({"checkpoint": args.path, "family": model.family, "data": args.data, "num_points": points,
-                      "graspness": args.graspness, "lattice_masks": args.lattice_masks, **score.to_dict()}, indent=2))
+                      "graspness": args.graspness, "lattice_masks": args.lattice_masks, "ranking": args.ranking,
+                      **score.to_dict()}, indent=2))
     return EXIT_OK
 
 
@@ -355,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--seed", type=int, default=0)
     score.add_argument("--lattice-masks", action="store_true",
                        help="judge the decoded grasps with masks of the grasps as decoded (train --lattice-masks)")
+    score.add_argument("--ranking", choices=("score", "graspness"), default="score",
+                       help="the order the ranking figures are of: the grasp head's score (the papers' decode) or "
+                            "the graspness head at each seed (the policies' --policy-arg ranking=graspness)")
     score.set_defaults(func=cmd_checkpoint_score)
 
     p = sub.add_parser("list", help="suites, policies and object sets")

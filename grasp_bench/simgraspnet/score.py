@@ -138,14 +138,22 @@ def _ratio(a: float, b: float) -> float:
 
 
 def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = "scene",
-                     max_views: int | None = None, seed: int = 0, lattice_masks: bool = False) -> CheckpointScore:
+                     max_views: int | None = None, seed: int = 0, lattice_masks: bool = False,
+                     ranking: str = "score") -> CheckpointScore:
     """Score ``model`` (a built network, e.g. from ``load_model``) on the views of the dataset ``data``.
 
     ``num_points`` points are sampled per view (seeded) as at inference; ``max_views`` takes that many
     views evenly spread over the dataset (None: all); ``graspness`` picks the label (scene or instance);
     ``lattice_masks`` judges the grasp heads with the masks of the grasps as decoded
-    (:func:`~grasp_bench.simgraspnet.train.lattice_collision`), as ``train --lattice-masks`` trains them."""
+    (:func:`~grasp_bench.simgraspnet.train.lattice_collision`), as ``train --lattice-masks`` trains them;
+    ``ranking`` is the neural policies' option of that name: with ``graspness`` each decoded grasp is scored
+    by the graspness head at its seed, so every figure of the ranking (the top 50, the score spread and
+    Spearman) is of the order that policy setting executes."""
+    from grasp_bench.policies.neural.policy import RANKINGS
     from grasp_bench.simgraspnet.train import SimGraspNetDataset
+
+    if ranking not in RANKINGS:
+        raise ConfigError(f"ranking must be one of {', '.join(RANKINGS)}, got {ranking!r}")
 
     if graspness not in ("scene", "instance"):
         raise ConfigError(f"graspness must be scene or instance, got {graspness!r}")
@@ -159,7 +167,7 @@ def score_checkpoint(model, data: Path | str, num_points: int, graspness: str = 
     pred_g, label_g = [], []
     seed_both = seed_label = seed_pred = 0
     covered = graspable_objects = 0
-    heads = _HeadTally(lattice_masks)
+    heads = _HeadTally(lattice_masks, ranking)
     model.eval()
     for index in picks:
         sample = dataset.sample(int(index), num_points, graspness, rng)
@@ -210,8 +218,9 @@ def _instance_label(dataset, index: int, sample: dict) -> np.ndarray:
 class _HeadTally:
     """Accumulates the grasp-head diagnostics (module docstring) over views."""
 
-    def __init__(self, lattice_masks: bool = False) -> None:
+    def __init__(self, lattice_masks: bool = False, ranking: str = "score") -> None:
         self.lattice_masks = lattice_masks
+        self.ranking = ranking
         self.views, self.views_nms, self.widths, self.stds = [], [], [], []
         self.pred_score, self.label_score, self.width_err = [], [], []
         self.top1_good, self.top1_chance, self.top5 = [], [], []
@@ -232,6 +241,8 @@ class _HeadTally:
             return
         view_scores = pred.view_scores
         rows = model.decode(pred)
+        if self.ranking == "graspness":
+            rows[:, 0] = pred.seed_graspness.double().numpy()
         views = model.template_views.double().numpy()
         view_idx = np.argmax(pred.view_xyz.double().numpy() @ views.T, axis=1)
         top = np.argsort(-rows[:, 0], kind="stable")[:50]

@@ -295,6 +295,8 @@ class SeedPrediction:
     """Points that passed the objectness and graspness masks (before sampling to M)."""
     view_scores: torch.Tensor | None = None
     """M x 300 raw view-head scores (the chosen view is their argmax); for diagnostics."""
+    seed_graspness: torch.Tensor | None = None
+    """M graspness-head values at the seeds (the regression output the seeds were thresholded on)."""
 
 
 class _SeedNet(nn.Module):
@@ -337,7 +339,7 @@ class _SeedNet(nn.Module):
         seed_features = seed_features + res[0]
         head = self._grasp_features(seed_xyz, seed_features, vp_rot)
         return SeedPrediction(seed_xyz=seed_xyz, view_xyz=view_xyz, head=head, num_graspable=num,
-                              view_scores=view_score[0].T)
+                              view_scores=view_score[0].T, seed_graspness=g[2][pick])
 
     def decode(self, pred: SeedPrediction) -> np.ndarray:
         raise NotImplementedError

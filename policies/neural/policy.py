@@ -9,7 +9,8 @@ Per call, as the papers' test scripts run (research/grasp_models.md §1, §13):
    for EconomicGrasp and FineGrasp; without replacement, or all points plus repeats when fewer;
 3. voxelisation at 5 mm (``backbone.voxelize``), constant features of 1 (or FineGrasp's [xyz, normal]);
 4. forward, decode to GraspNet-1B rows (camera frame), optional ModelFreeCollisionDetector filtering
-   (off by default, as in the shipped test commands), sort by score;
+   (off by default, as in the shipped test commands), sort by score (the grasp head's, as the papers
+   decode, or with ``ranking="graspness"`` the graspness head's value at the seed);
 5. optionally (``centre``), each kept grasp moved to the middle of the object points between its jaws.
 
 Deterministic for a seed: the sample is the only random choice, spconv runs single-threaded, and the
@@ -52,6 +53,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+RANKINGS = ("score", "graspness")
+"""The orders a neural policy can rank its decoded grasps by (``NeuralConfig.ranking``)."""
+
 
 @dataclass(frozen=True)
 class NeuralConfig:
@@ -71,6 +75,11 @@ class NeuralConfig:
     """Approach-shift box length of the collision test, metres."""
     max_grasps: int = 0
     """Return at most this many grasps, best first (0 = all 1024 seeds)."""
+    ranking: str = "score"
+    """What a grasp's score is: ``score``, the grasp head's (the papers' decode), or ``graspness``, the
+    graspness head's value at its seed (ours). Only the order changes; pose, width and depth stay the
+    decoded ones. On held-out piles the graspness order put more label grasps among each view's 50 best
+    (docs/neural_collapse.md)."""
     execution_masks: bool = False
     """Drop decoded grasps that the training labels' own masks reject
     (:func:`~grasp_bench.simgraspnet.scenes.grasp_collision` with the default ExecutionModel: the Franka
@@ -99,10 +108,13 @@ class NeuralConfig:
             "max_grasps": self.max_grasps >= 0,
             "num_threads": self.num_threads >= 1,
             "mask_fallback": not self.mask_fallback or self.execution_masks,  # it ranks what the masks reject
+            "ranking": self.ranking in RANKINGS,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
-            raise ConfigError(f"{type(self).__name__}: invalid {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+            hint = f" (ranking is one of {', '.join(RANKINGS)})" if "ranking" in bad else ""
+            raise ConfigError(f"{type(self).__name__}: invalid "
+                              f"{', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}{hint}")
 
 
 @dataclass(frozen=True)
@@ -203,7 +215,10 @@ class _NeuralPolicy:
             if pred is None:
                 log.debug("%s: no point passed the objectness and graspness masks", self.name)
                 return GraspSet.empty()
-            grasps = GraspSet(self.model.decode(pred))
+            rows = self.model.decode(pred)
+            if cfg.ranking == "graspness":
+                rows[:, SCORE] = pred.seed_graspness.double().numpy()  # decode keeps the seeds' order
+            grasps = GraspSet(rows)
         if cfg.collision_thresh >= 0:
             checker = GripperCollisionChecker(crop, voxel_size=cfg.collision_voxel_m, geometry=GRASPNET_GRIPPER)
             grasps = grasps[~checker.detect(grasps, cfg.approach_dist_m, cfg.collision_thresh)]
