@@ -652,7 +652,9 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
                 if stop:
                     stopped = True
                     break
-            # An epoch cut short by max_steps is rerun from its start on --resume.
+            # An epoch cut short (max_steps, max_minutes) starts again on --resume, with a fresh view order; the
+            # optimiser steps already taken stand, so the step count and the schedule go on from where they were
+            # and the run still ends after cfg.steps steps (its last epoch cut short by as many batches).
             finished = not stopped or b == n_batches - 1
             next_epoch = epoch + 1 if finished else epoch
             torch_states = gen.get_state()
