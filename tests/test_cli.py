@@ -215,6 +215,34 @@ def test_the_banner_filter_keeps_every_other_line(capfd):
     assert capfd.readouterr().out == "kept 1\nkept 2\nkept 3"
 
 
+def test_the_banner_filter_loses_no_output_written_as_the_block_ends(capfd, monkeypatch):
+    """The race CI hit under load: the pump's poll times out, the block writes its last output and ends,
+    and only then does the pump look at the clock. A poll that reports "nothing yet" once, after the
+    output is in the pipe, reproduces it; the output must still come through."""
+    import os
+    import select as real_select
+    import time
+
+    from grasp_bench.cli import console
+
+    class LateSelect:
+        lied = False
+
+        @staticmethod
+        def select(rlist, wlist, xlist, timeout):
+            if timeout and not LateSelect.lied and real_select.select(rlist, wlist, xlist, 2.0)[0]:
+                LateSelect.lied = True
+                time.sleep(0.3)  # the block ends meanwhile
+                return [], [], []
+            return real_select.select(rlist, wlist, xlist, timeout)
+
+    monkeypatch.setattr(console, "select", LateSelect)
+    with console.pybullet_banner_filtered():
+        os.write(1, b"the last line\n")
+    assert LateSelect.lied
+    assert capfd.readouterr().out == "the last line\n"
+
+
 def test_the_build_id_names_the_sources():
     from grasp_bench.protocol.provenance import build_id, package_version, source_hash
 

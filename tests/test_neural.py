@@ -470,7 +470,7 @@ def test_graspness_ranking_reorders_the_same_grasps_by_the_graspness_head_at_the
     from scipy.spatial import cKDTree
 
     from grasp_bench.errors import ConfigError
-    from policies.neural.models import GRASPNESS_THRESHOLD
+    from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 
     model = models["finegrasp"]
     plain = FineGraspPolicy(FineGraspConfig(seed=0), model=model).plan(scene)

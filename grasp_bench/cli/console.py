@@ -61,8 +61,12 @@ def pybullet_banner_filtered():
         while True:
             # Poll rather than wait for the end of the pipe: a process that outlives the block (the
             # multiprocessing resource tracker, a killed worker not yet reaped) may hold it open.
-            if not select.select([read_end], [], [], 0.05)[0]:
-                if finishing.is_set():
+            # ``finishing`` is read before the poll: whatever the block wrote was in the pipe before it was
+            # set, so an empty poll after seeing it set means all of it is out. (Tested after the poll, a
+            # poll that timed out just before the block's last flush ended the pump with that output unread.)
+            done = finishing.is_set()
+            if not select.select([read_end], [], [], 0.0 if done else 0.05)[0]:
+                if done:
                     break
                 continue
             try:
