@@ -22,9 +22,6 @@ torch.set_num_threads(1)
 ckpt, data, nviews, k = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 mode = sys.argv[5] if len(sys.argv) > 5 else "raw"
 model = load_model(ckpt).eval()
-captured = {}
-# The seed's graspness is not part of SeedPrediction; keep the graspable head's output of each forward.
-model.graspable.register_forward_hook(lambda module, args, out: captured.update(g=out[0].detach()))
 if mode == "trainbn":
     model.train()
 ds = SimGraspNetDataset(data)
@@ -50,9 +47,7 @@ for index in np.linspace(0, len(ds) - 1, nviews).round().astype(int):
         p = torch.softmax(pred.head["score"].double(), dim=0).numpy()
         rows[:, 0] = (np.array([0, .2, .4, .6, .8, 1.0])[:, None] * p).sum(0)
     if mode in ("graspness", "expected_graspness"):
-        # seeds are cloud points: find each one's index to read its graspness (channel 2 of the head)
-        pick = cKDTree(s["points"]).query(seed)[1]
-        graspness = np.clip(captured["g"][2].double().numpy()[pick], 0.0, None)
+        graspness = np.clip(pred.seed_graspness.double().numpy(), 0.0, None)
         rows[:, 0] = graspness if mode == "graspness" else rows[:, 0] * graspness
     if mode == "viewprob":
         prob = torch.softmax(pred.view_scores.double(), dim=1).numpy()
