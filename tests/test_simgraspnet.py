@@ -405,6 +405,9 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
         model.rotation.conv2.bias.zero_()
     s = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1)
     assert s.seed_views_distinct == 1.0 and s.top50_views == 1.0 and s.top50_views_nms == 1.0  # collapsed: caught
+    # The same collapsed head at the labelled seeds of its top 50 still gives one view; the label-best views of
+    # those seeds are what a perfect view head would span there (at least one).
+    assert s.top50_views_labelled == 1.0 and s.top50_views_label_best >= 1.0
     assert 0 < s.label_view_seeds <= 1 and 0 <= s.top50_good <= 1 and 0 <= s.top50_collision <= 1
     shares = [s.top50_good_all, s.top50_collision_all, s.top50_unlabelled, s.top50_wrong_view, s.top50_empty_cell]
     assert all(0 <= v <= 1 for v in shares) and abs(sum(shares) - 1) < 1e-9  # every one of the 50 is placed

@@ -19,6 +19,11 @@ that outputs one constant grasp passes the seed scores above and fails these.
 
 * ``top50_views``: distinct approach views (of the 300 templates) among the 50 best-scored grasps of a
   view, averaged over views;
+* ``top50_views_labelled`` / ``top50_views_label_best``: over the seeds of the 50 best that have labelled
+  views, the distinct predicted views and the distinct label-best views (argmax of the label view graspness)
+  of the same seeds: what a perfect view head would span where this ranking put its best grasps, so a
+  ranking that piles onto one object (few views even for perfect views) is told apart from a view head that
+  has lost the view (one view whatever the seeds);
 * ``top50_views_nms``: the same after GraspNet-1Billion's non-maximum suppression (3 cm, 30 deg;
   ``GraspSet.nms``), as its AP protocol ranks: near-duplicate grasps of one spot count once, so a head
   whose best scores pile onto one spot of one object is told apart from one that ranks few views anywhere;
@@ -108,6 +113,8 @@ class CheckpointScore:
     objects: int
     top50_views: float = float("nan")
     top50_views_nms: float = float("nan")
+    top50_views_labelled: float = float("nan")
+    top50_views_label_best: float = float("nan")
     widths_distinct: float = float("nan")
     score_std: float = float("nan")
     score_spearman: float = float("nan")
@@ -228,6 +235,9 @@ class _HeadTally:
         self.top_good, self.top_coll, self.seed_views, self.label_dense = [], [], [], []
         self.top_kind: list[np.ndarray] = []  # per view, the _TOP_KINDS index of each of the 50 best
         self.top_table, self.seed_table = [], []  # per view, table-point flags of the 50 best and of all seeds
+        # per view, over the 50 best seeds that have labelled views: distinct label-best views, and distinct
+        # predicted views of the same seeds
+        self.views_best, self.views_same = [], []
 
     def add(self, model, sample: dict, voxels) -> None:
         from grasp_bench.policies.neural.models import NUM_DEPTH
@@ -272,6 +282,10 @@ class _HeadTally:
             self.top_good.append(cell_good[top_lab])
             self.top_coll.append(labels["collision"][top_lab, a_all[top_lab], d_all[top_lab]])
         self.top_kind.append(_top_kinds(top, labels, view_idx, a_all, d_all, cell_good))
+        top_viewed = top[labels["valid"][top] & (labels["view"][top].max(axis=1) > 0)]
+        if len(top_viewed):
+            self.views_best.append(len(np.unique(labels["view"][top_viewed].argmax(axis=1))))
+            self.views_same.append(len(np.unique(view_idx[top_viewed])))
         lab = labels["valid"] & (labels["view"].max(axis=1) > 0)
         if not lab.any():
             return
@@ -302,6 +316,8 @@ class _HeadTally:
         return {
             "top50_views": float(np.mean(self.views)) if self.views else float("nan"),
             "top50_views_nms": float(np.mean(self.views_nms)) if self.views_nms else float("nan"),
+            "top50_views_labelled": float(np.mean(self.views_same)) if self.views_same else float("nan"),
+            "top50_views_label_best": float(np.mean(self.views_best)) if self.views_best else float("nan"),
             "widths_distinct": float(np.mean(self.widths)) if self.widths else float("nan"),
             "score_std": float(np.mean(self.stds)) if self.stds else float("nan"),
             "score_spearman": rho,
