@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from grasp_bench.errors import ConfigError
 
 BACKENDS = ("pybullet", "sapien")
+PYBULLET_INERTIAS = ("box", "urdf")
+"""Where the PyBullet backend's object moments of inertia come from (PhysicsConfig.pybullet_object_inertia)."""
 """Physics backends: PyBullet (the default, installed with grasp-bench) and SAPIEN 3 / PhysX on the CPU
 (the ``sapien`` extra; docs/backends.md)."""
 SAPIEN_INSTALL_HINT = "pip install 'grasp-bench[sapien]' (sapien 3.0, CPU physics; no GPU needed)"
@@ -48,12 +50,20 @@ class PhysicsConfig:
     """... and below this angular speed (rad/s)."""
     settle_timeout_s: float = 4.0
     """Longest simulated time spent waiting for a dropped pile to come to rest (s)."""
+    pybullet_object_inertia: str = "box"
+    """PyBullet only. "box": the moments PyBullet computes from the collision shape's bounding box when
+    ``changeDynamics`` sets the manifest mass (1.5-6x the URDF's for our objects); every committed PyBullet
+    result was made with it. "urdf": the URDF's principal moments, scaled to the manifest mass, as the
+    SAPIEN backend uses them (docs/backends.md, parity study)."""
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ConfigError(f"unknown backend {self.backend!r}; available: {', '.join(BACKENDS)}")
         if self.backend == "sapien" and not _installed("sapien"):
             raise ConfigError(f"physics backend 'sapien' needs the sapien package: {SAPIEN_INSTALL_HINT}")
+        if self.pybullet_object_inertia not in PYBULLET_INERTIAS:
+            raise ConfigError(f"pybullet_object_inertia must be one of {', '.join(PYBULLET_INERTIAS)}, "
+                              f"got {self.pybullet_object_inertia!r}")
         for name in ("time_step_s", "solver_iterations", "settle_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"PhysicsConfig.{name} must be positive, got {getattr(self, name)!r}")

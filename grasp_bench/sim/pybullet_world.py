@@ -116,6 +116,7 @@ class PyBulletWorld:
         body = c.loadURDF(
             str(spec.urdf), position, quaternion, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
         )
+        urdf_mass, _, urdf_moments = c.getDynamicsInfo(body, -1)[:3]
         # The manifest is authoritative for contact parameters (a user's URDF may omit them).
         c.changeDynamics(
             body,
@@ -125,6 +126,11 @@ class PyBulletWorld:
             spinningFriction=spec.spinning_friction,
             rollingFriction=0.0,
         )
+        if self.physics.pybullet_object_inertia == "urdf" and urdf_mass > 0:
+            # Setting the mass made PyBullet replace the file's moments with a bounding-box estimate;
+            # put the file's back, scaled to the manifest mass (same principal axes).
+            scale = spec.mass_kg / urdf_mass
+            c.changeDynamics(body, -1, localInertiaDiagonal=[scale * m for m in urdf_moments])
         info = c.getDynamicsInfo(body, -1)
         T_link_inertial = pose_to_matrix(info[3], info[4])
         self._objects[index] = _LoadedObject(index, spec, body, np.linalg.inv(T_link_inertial))
