@@ -117,9 +117,12 @@ def make(seeds: int, per_policy: int, per_object: int) -> None:
 
 
 # -- run -------------------------------------------------------------------------------------------
-def attempt_world(state: dict, backend: str, mode: str, description, kinematics):
+def attempt_world(state: dict, backend: str, mode: str, description, kinematics, overrides: dict | None = None):
     """A fresh world of ``backend`` holding a stored state, with the robot of ``mode`` and its executor:
-    (world, executor). The caller closes the world."""
+    (world, executor); ``overrides`` maps "physics" / "executor" to fields of PhysicsConfig / ExecutorConfig
+    (a VARIANTS entry). The caller closes the world."""
+    from dataclasses import replace
+
     from grasp_bench.config import BenchConfig, resolve
     from grasp_bench.robot.executor import GraspExecutor
     from grasp_bench.scene.object_set import load_object_set
@@ -127,15 +130,19 @@ def attempt_world(state: dict, backend: str, mode: str, description, kinematics)
 
     config = resolve(BenchConfig(), backend=backend, executor_mode=mode)
     object_set = load_object_set("delicate")
-    world = make_world(config.physics)
+    overrides = overrides or {}
+    world = make_world(replace(config.physics, **overrides.get("physics", {})))
     for obj in state["objects"]:
         world.add_object(obj["index"], object_set.get(obj["name"]), np.asarray(obj["T_world_object"]))
     robot = make_robot(world, description, mode)
-    return world, GraspExecutor(world, robot, config.executor, kinematics if mode == "arm" else None)
+    executor_config = replace(config.executor, **overrides.get("executor", {}))
+    return world, GraspExecutor(world, robot, executor_config, kinematics if mode == "arm" else None)
 
 
-def execute(trial: dict, state: dict, backend: str, mode: str, description=None, kinematics=None) -> dict:
-    """One scripted grasp in a fresh world of ``backend``: the outcome row (JSON-able)."""
+def execute(trial: dict, state: dict, backend: str, mode: str, description=None, kinematics=None,
+            overrides: dict | None = None) -> dict:
+    """One scripted grasp in a fresh world of ``backend`` (``overrides``: see attempt_world): the outcome
+    row (JSON-able)."""
     from grasp_bench.grasp import GraspSet
     from grasp_bench.robot.description import load_fr3
     from grasp_bench.robot.kinematics import FR3Kinematics
@@ -143,7 +150,7 @@ def execute(trial: dict, state: dict, backend: str, mode: str, description=None,
     description = description or load_fr3()
     if mode == "arm" and kinematics is None:
         kinematics = FR3Kinematics(description)
-    world, executor = attempt_world(state, backend, mode, description, kinematics)
+    world, executor = attempt_world(state, backend, mode, description, kinematics, overrides)
     try:
         t0 = time.perf_counter()
         result = executor.execute(GraspSet(np.asarray([trial["grasp"]])), np.asarray(state["T_world_camera"]), seed=0)
@@ -160,6 +167,21 @@ def execute(trial: dict, state: dict, backend: str, mode: str, description=None,
     return {"trial": trial["trial"], "backend": backend, "mode": mode, "outcome": row["outcome"],
             "object_name": row["object_name"], "detail": row["detail"], "failed_phase": row.get("failed_phase"),
             "physics": row.get("physics"), "target_displacement_m": moved, "seconds": round(seconds, 4)}
+
+
+VARIANTS = {
+    "pybullet-inertia": {"backend": "sapien", "help": "SAPIEN with PyBullet's effective object inertias"},
+    "urdf-inertia": {"backend": "pybullet", "physics": {"pybullet_object_inertia": "urdf"},
+                     "help": "PyBullet with the URDF's object inertias"},
+    "close-0.35s": {"executor": {"close_time_s": 0.35}, "help": "the fingers given 0.35 s to close, not 0.6 s"},
+    "hold-0.3s": {"executor": {"hold_time_s": 0.3}, "help": "a 0.3 s hold after the lift, not 0.5 s"},
+}
+"""Named changes of one cell's physics or executor settings; their rows go under variants/, and ``report``
+sets each against the default rows of the same backend and mode (and the other engine's)."""
+
+
+def variant_path(backend: str, mode: str, variant: str) -> Path:
+    return OUT / "variants" / f"outcomes-{backend}-{mode}-{variant.replace('-', '_')}.jsonl"
 
 
 def use_pybullet_inertia() -> None:
@@ -195,11 +217,15 @@ def run(backend: str, mode: str, limit: int | None, variant: str | None = None) 
     data = json.loads(TRIALS.read_text(encoding="utf-8"))
     states = {s["state"]: s for s in data["states"]}
     path = OUT / f"outcomes-{backend}-{mode}.jsonl"
-    if variant == "pybullet-inertia":
-        if backend != "sapien":
-            raise SystemExit("--variant pybullet-inertia changes the SAPIEN backend only")
-        use_pybullet_inertia()
-        path = OUT / "variants" / f"outcomes-{backend}-{mode}-pybullet_inertia.jsonl"
+    overrides = None
+    if variant is not None:
+        spec = VARIANTS[variant]
+        if spec.get("backend", backend) != backend:
+            raise SystemExit(f"--variant {variant} changes the {spec['backend']} backend only")
+        if variant == "pybullet-inertia":
+            use_pybullet_inertia()
+        overrides = {k: spec[k] for k in ("physics", "executor") if k in spec}
+        path = variant_path(backend, mode, variant)
         path.parent.mkdir(parents=True, exist_ok=True)
     done = set()
     if path.exists():
@@ -209,7 +235,7 @@ def run(backend: str, mode: str, limit: int | None, variant: str | None = None) 
     todo = [t for t in data["trials"] if t["trial"] not in done][:limit]
     with path.open("a", encoding="utf-8") as f:
         for k, trial in enumerate(todo):
-            row = execute(trial, states[trial["state"]], backend, mode, description, kinematics)
+            row = execute(trial, states[trial["state"]], backend, mode, description, kinematics, overrides)
             f.write(json.dumps(row, sort_keys=True) + "\n")
             f.flush()
             if k % 20 == 0:
@@ -372,6 +398,28 @@ def report() -> None:
             lines += [f"SAPIEN with PyBullet's effective object inertias (`run --variant pybullet-inertia`), "
                       f"`{mode}`: agrees with PyBullet on {sum(ok(a, t) == ok(v, t) for t in paired)}/{len(paired)} "
                       f"grasps and with SAPIEN's own on {sum(ok(b, t) == ok(v, t) for t in paired)}/{len(paired)}.", ""]
+    for variant, spec in VARIANTS.items():
+        for backend in ("pybullet", "sapien"):
+            for mode in MODES:
+                path = variant_path(backend, mode, variant)
+                if variant == "pybullet-inertia" or not path.exists() or mode not in summary["modes"]:
+                    continue
+                own, other = _rows(backend, mode), _rows("sapien" if backend == "pybullet" else "pybullet", mode)
+                v = {r["trial"]: r for r in map(json.loads, path.read_text(encoding="utf-8").splitlines())}
+                ok = lambda rows, t: rows[t]["outcome"] == "success"  # noqa: E731
+                paired = sorted(set(own) & set(other) & set(v))
+                with_own = sum(ok(own, t) == ok(v, t) for t in paired)
+                with_other = sum(ok(other, t) == ok(v, t) for t in paired)
+                summary["modes"][mode].setdefault("variants", {})[f"{backend} {variant}"] = {
+                    "paired": len(paired), "successes": sum(ok(v, t) for t in paired),
+                    "successes_default": sum(ok(own, t) for t in paired),
+                    "success_agreement_with_default": with_own / len(paired),
+                    "success_agreement_with_other_engine": with_other / len(paired)}
+                lines += [f"{backend} variant `{variant}` ({spec['help']}; `run --backend {backend} --mode {mode} "
+                          f"--variant {variant}`), `{mode}`: {sum(ok(v, t) for t in paired)} successes against "
+                          f"{sum(ok(own, t) for t in paired)} by default; same success verdict as the default on "
+                          f"{with_own}/{len(paired)} grasps, as the other engine on {with_other}/{len(paired)} (the "
+                          f"default: {sum(ok(own, t) == ok(other, t) for t in paired)}).", ""]
     for name, title in (("finger_widths.json", "Physical test: where the pads stop (`widths`)"),
                         ("pregrasp_check.json", "Physical test: a hand placed into an object (`pregrasp`)")):
         if (OUT / name).exists():
@@ -401,8 +449,8 @@ def main() -> None:
     r.add_argument("--backend", choices=BACKENDS, required=True)
     r.add_argument("--mode", choices=MODES, required=True)
     r.add_argument("--limit", type=int, default=None, help="run at most this many new trials")
-    r.add_argument("--variant", choices=("pybullet-inertia",), default=None,
-                   help="SAPIEN with PyBullet's effective object inertias (rows under variants/)")
+    r.add_argument("--variant", choices=tuple(VARIANTS), default=None,
+                   help="; ".join(f"{k}: {v['help']}" for k, v in VARIANTS.items()) + " (rows under variants/)")
     sub.add_parser("report")
     sub.add_parser("widths", help="the physical test: where the pads stop on lone objects, both engines")
     sub.add_parser("pregrasp", help="does the executor's pre-grasp test see a hand placed into an object?")

@@ -47,3 +47,26 @@ def test_urdf_inertia_spins_a_die_as_a_solid_cube_of_its_mass_and_size():
 def test_an_unknown_inertia_source_is_refused_with_the_choices():
     with pytest.raises(ConfigError, match="pybullet_object_inertia must be one of box, urdf"):
         PhysicsConfig(pybullet_object_inertia="mesh")
+
+
+@pytest.mark.parametrize("inertia, holds", [("box", True), ("urdf", False)])
+def test_why_the_default_is_box_a_centred_arm_grasp_of_the_die_holds_only_with_it(delicate, inertia, holds):
+    """Physically this grasp must lift: a 16 mm, 5 g cube squeezed at 20 N between parallel pads. With the
+    URDF's moments (2e-7 kg m^2) PyBullet's arm shakes the die out of the fingers during the lift; with the
+    bounding-box moments it holds, and SAPIEN holds it with the URDF's (docs/backends.md). So the box
+    estimate is kept as PyBullet's default on purpose, as numerical regularisation, not as a fact about
+    the die."""
+    from grasp_bench.outcome import Outcome
+    from grasp_bench.robot.description import load_fr3
+    from grasp_bench.robot.executor import ExecutorConfig, GraspExecutor
+    from grasp_bench.robot.kinematics import FR3Kinematics
+    from grasp_bench.sim.pybullet_robot import PyBulletRobot
+    from helpers import grasp_from_above, place_on_table
+
+    kinematics = FR3Kinematics(load_fr3())
+    world = PyBulletWorld(PhysicsConfig(pybullet_object_inertia=inertia))
+    with world:
+        place_on_table(world, delicate, ["die"], ((0.5, 0.0),))
+        executor = GraspExecutor(world, PyBulletRobot(world, kinematics.description), ExecutorConfig(), kinematics)
+        result = executor.execute(grasp_from_above(world, 0, depth=0.013), np.eye(4))
+    assert (result.outcome is Outcome.SUCCESS) is holds, result

@@ -51,6 +51,15 @@ def test_a_known_good_grasp_lifts_its_object(delicate, kinematics, name, mode):
         assert world.object_pose(0)[2, 3] > 0.1  # carried up with the hand
 
 
+def test_the_die_held_by_the_arm_lifts_with_its_urdf_inertia(delicate, kinematics):
+    """The twin of tests/test_object_inertia.py's die grasp: PhysX keeps the 5 g die between the pads with
+    the URDF's moments (2e-7 kg m^2), where PyBullet's arm shakes it out unless the moments are inflated."""
+    world, executor = scene(delicate, kinematics, ["die"], "arm")
+    with world:
+        result = executor.execute(grasp_from_above(world, 0, depth=0.013), IDENTITY)
+        assert result.outcome is Outcome.SUCCESS, result
+
+
 @pytest.mark.parametrize("mode", ["arm", "floating"])
 def test_a_grasp_of_air_is_an_empty_close(delicate, kinematics, mode):
     world, executor = scene(delicate, kinematics, ["lip_balm"], mode)

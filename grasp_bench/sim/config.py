@@ -52,9 +52,10 @@ class PhysicsConfig:
     """Longest simulated time spent waiting for a dropped pile to come to rest (s)."""
     pybullet_object_inertia: str = "box"
     """PyBullet only. "box": the moments PyBullet computes from the collision shape's bounding box when
-    ``changeDynamics`` sets the manifest mass (1.5-6x the URDF's for our objects); every committed PyBullet
-    result was made with it. "urdf": the URDF's principal moments, scaled to the manifest mass, as the
-    SAPIEN backend uses them (docs/backends.md, parity study)."""
+    ``changeDynamics`` sets the manifest mass (1.5-6x the URDF's for our objects). "urdf": the URDF's
+    principal moments, scaled to the manifest mass, as the SAPIEN backend uses them. "box" is the default
+    on purpose: with the true moments (down to 2e-7 kg m^2) PyBullet's arm shakes light objects out of
+    a centred grasp that PhysX holds (tests/test_object_inertia.py; docs/backends.md)."""
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
