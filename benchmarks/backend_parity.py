@@ -175,6 +175,9 @@ VARIANTS = {
                      "help": "PyBullet with the URDF's object inertias"},
     "close-0.35s": {"executor": {"close_time_s": 0.35}, "help": "the fingers given 0.35 s to close, not 0.6 s"},
     "hold-0.3s": {"executor": {"hold_time_s": 0.3}, "help": "a 0.3 s hold after the lift, not 0.5 s"},
+    "solver-100": {"physics": {"solver_iterations": 100}, "help": "100 solver iterations per step, not 150"},
+    "solver-75": {"physics": {"solver_iterations": 75}, "help": "75 solver iterations per step, not 150"},
+    "rerun": {"help": "the default settings again, to time them beside the other variants"},
 }
 """Named changes of one cell's physics or executor settings; their rows go under variants/, and ``report``
 sets each against the default rows of the same backend and mode (and the other engine's)."""
@@ -414,12 +417,15 @@ def report() -> None:
                     "paired": len(paired), "successes": sum(ok(v, t) for t in paired),
                     "successes_default": sum(ok(own, t) for t in paired),
                     "success_agreement_with_default": with_own / len(paired),
-                    "success_agreement_with_other_engine": with_other / len(paired)}
+                    "success_agreement_with_other_engine": with_other / len(paired),
+                    "median_seconds": float(np.median([v[t]["seconds"] for t in paired]))}
                 lines += [f"{backend} variant `{variant}` ({spec['help']}; `run --backend {backend} --mode {mode} "
                           f"--variant {variant}`), `{mode}`: {sum(ok(v, t) for t in paired)} successes against "
                           f"{sum(ok(own, t) for t in paired)} by default; same success verdict as the default on "
                           f"{with_own}/{len(paired)} grasps, as the other engine on {with_other}/{len(paired)} (the "
-                          f"default: {sum(ok(own, t) == ok(other, t) for t in paired)}).", ""]
+                          f"default: {sum(ok(own, t) == ok(other, t) for t in paired)}); median "
+                          f"{np.median([v[t]['seconds'] for t in paired]):.3f} s per grasp (times compare only "
+                          f"between variants run beside each other, such as `rerun`).", ""]
     for name, title in (("finger_widths.json", "Physical test: where the pads stop (`widths`)"),
                         ("pregrasp_check.json", "Physical test: a hand placed into an object (`pregrasp`)")):
         if (OUT / name).exists():
