@@ -15,7 +15,10 @@ stored poses, in both executor modes: ``arm`` (the FR3) and ``floating`` (the fr
 the IK are backend-free, so both engines run the same TCP path; only the physics differs.
 
 ``run --backend B --mode M`` runs one cell (resumable: trials already in the file are skipped), so the
-cells can go in parallel processes. ``report`` pairs the rows by trial and mode.
+cells can go in parallel processes. ``report`` pairs the rows by trial and mode. ``run ... --variant V``
+reruns a cell with one named change of its physics or executor settings (``VARIANTS``: object inertias,
+phase durations, solver iterations, or the defaults again for timing), into ``variants/``; ``report`` sets
+each against the same cell's default rows and the other engine's.
 """
 
 from __future__ import annotations
@@ -184,6 +187,7 @@ sets each against the default rows of the same backend and mode (and the other e
 
 
 def variant_path(backend: str, mode: str, variant: str) -> Path:
+    """Where ``run --variant`` writes one cell's rows."""
     return OUT / "variants" / f"outcomes-{backend}-{mode}-{variant.replace('-', '_')}.jsonl"
 
 
