@@ -7,10 +7,10 @@ from dataclasses import dataclass
 from grasp_bench.errors import ConfigError
 
 BACKENDS = ("pybullet", "sapien")
-PYBULLET_INERTIAS = ("box", "urdf")
-"""Where the PyBullet backend's object moments of inertia come from (PhysicsConfig.pybullet_object_inertia)."""
 """Physics backends: PyBullet (the default, installed with grasp-bench) and SAPIEN 3 / PhysX on the CPU
 (the ``sapien`` extra; docs/backends.md)."""
+PYBULLET_INERTIAS = ("box", "urdf")
+"""Where the PyBullet backend's object moments of inertia come from (PhysicsConfig.pybullet_object_inertia)."""
 SAPIEN_INSTALL_HINT = "pip install 'grasp-bench[sapien]' (sapien 3.0, CPU physics; no GPU needed)"
 
 
