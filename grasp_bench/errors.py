@@ -31,3 +31,7 @@ class CheckpointError(GraspBenchError, ValueError):
 
 class ResultsError(GraspBenchError, ValueError):
     """A result folder is corrupt, or does not hold the run that ``--resume`` was asked to finish."""
+
+
+class SetupError(GraspBenchError, RuntimeError):
+    """A library or system package the run needs is missing (the message names the install command)."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_bench.errors import ConfigError
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import CameraIntrinsics
 from grasp_bench.workspace import Workspace
@@ -143,7 +144,7 @@ def workspace_points(observation, box: Workspace | None = None) -> np.ndarray:
 def voxel_down_sample(points: np.ndarray, voxel_size: float) -> np.ndarray:
     """Open3D voxel-grid down-sampling (one centroid per occupied voxel), rows sorted by x, then y, then z,
     so the order does not depend on Open3D's hash map or the input order. Returns float64 N' x 3."""
-    import open3d as o3d  # lazy: open3d takes most of a second to import
+    o3d = load_open3d()
 
     if not voxel_size > 0:
         raise ConfigError(f"voxel_size must be positive, got {voxel_size!r}")
@@ -165,7 +166,7 @@ def estimate_normals(
 ) -> np.ndarray:
     """Unit normals (N x 3) by Open3D's local PCA over neighbours within ``radius`` (at most ``max_nn``),
     each flipped to face ``camera_location`` (given in the points' frame; the origin for camera-frame points)."""
-    import open3d as o3d
+    o3d = load_open3d()
 
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) == 0:

@@ -26,6 +26,7 @@ import numpy as np
 
 from grasp_bench.errors import ConfigError, PolicyError
 from grasp_bench.grasp import GraspSet
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import FRANKA_HAND, GripperCollisionChecker, lowest_gripper_z
 from grasp_bench.policies.privileged import object_poses_and_meshes
@@ -134,7 +135,7 @@ class OraclePolicy:
         meshes = self._world_meshes(observation.privileged)
         if not meshes:
             return GraspSet.empty()
-        import open3d as o3d
+        o3d = load_open3d()
 
         scene = o3d.t.geometry.RaycastingScene()
         for m in meshes:  # geometry ids 0, 1, ... follow this order
@@ -304,7 +305,7 @@ class OraclePolicy:
         also along +n; the first direction that meets the same object within ``max_width -
         width_margin`` wins. Returns the
         contacts kept, their partners and |cos| between the partner's normal and the closing axis."""
-        import open3d as o3d
+        o3d = load_open3d()
 
         cfg = self.config
         eps = 1e-4

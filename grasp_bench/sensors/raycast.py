@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_bench.errors import ConfigError
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.observation import CameraIntrinsics
 
 __all__ = ["MeshInstance", "RaycastRenderer", "RenderedFrame", "render"]
@@ -102,7 +103,7 @@ class RaycastRenderer:
         if bundle is not None:
             self._bundles.move_to_end(intrinsics)
             return bundle
-        import open3d as o3d  # lazy: open3d takes most of a second to import
+        o3d = load_open3d()
 
         w, h = int(intrinsics.width), int(intrinsics.height)
         if w <= 0 or h <= 0 or not (intrinsics.fx > 0 and intrinsics.fy > 0):
@@ -130,7 +131,7 @@ class RaycastRenderer:
 
         ``shade=False`` skips the RGB image (returned as an empty H x W x 0 array): for views that only
         need depth and segmentation, such as the stereo tier's right imager and projector."""
-        import open3d as o3d
+        o3d = load_open3d()
 
         if not max_range_m > 0:
             raise ConfigError(f"max_range_m must be positive, got {max_range_m!r}")

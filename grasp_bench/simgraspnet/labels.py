@@ -46,6 +46,7 @@ import torch
 import trimesh
 
 from grasp_bench.errors import ConfigError
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.grasp import approach_to_rotation
 from grasp_bench.pointcloud import GRASPNET_GRIPPER
 from grasp_bench.policies.neural.ops import furthest_point_sample, grasp_views
@@ -151,7 +152,7 @@ def grasp_rotations() -> np.ndarray:
 
 
 def _raycasting_scene(mesh: trimesh.Trimesh):
-    import open3d as o3d
+    o3d = load_open3d()
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
@@ -166,7 +167,7 @@ def evaluate_grasps(mesh: trimesh.Trimesh, centers: np.ndarray, closing: np.ndar
     """Force-closure of parallel-jaw grasps closing along unit ``closing`` (N x 3) on the line through
     ``centers`` (N x 3). Returns (score N float32 as in :class:`ObjectLabels`, width N float32);
     collisions are not tested here."""
-    import open3d as o3d
+    o3d = load_open3d()
 
     scene = scene if scene is not None else _raycasting_scene(mesh)
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
