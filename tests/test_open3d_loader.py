@@ -66,7 +66,8 @@ def test_the_cli_prints_one_line_without_a_traceback(tmp_path):
         f"sys.exit(main(['dataset', 'make', '--out', r'{tmp_path / 'd'}', '--scenes', '1', '--views', '1', '--objects', '2',"
         " '--label-points', '16', '--quiet']))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path)  # not the checkout: CI tests the installed package
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     assert "apt-get install libusb-1.0-0" in proc.stderr

@@ -568,6 +568,24 @@ def _scene_job(args) -> int:
     return index
 
 
+def _run_in_order(pool, job, args: list, desc: str, progress: bool) -> None:
+    """Run ``job`` on every item of ``args`` in ``pool``, waiting on each in submission order.
+
+    Not ``pool.map``: on Ctrl-C its generator cancels the futures still queued, while the pool's manager
+    thread, finding the workers that ``cli.interrupt`` has just stopped, fails every queued future. A
+    future cancelled first cannot be failed, so under load that thread died with a traceback on stderr
+    (CPython 3.11's ``terminate_broken`` does not skip cancelled futures). Futures that nobody cancels
+    are simply failed, and the command exits with its one-line message."""
+    from tqdm import tqdm
+
+    from grasp_bench.signals import workers_ignore_sigint
+
+    with workers_ignore_sigint():
+        futures = [pool.submit(job, a) for a in args]
+    for future in tqdm(futures, desc=desc, disable=not progress):
+        future.result()
+
+
 def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, jobs: int = 1) -> Path:
     """Generate ``config.num_scenes`` scenes into ``out`` (see the module docstring); returns ``out``.
 
@@ -577,10 +595,7 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    from tqdm import tqdm
-
     from grasp_bench.scene.object_set import load_object_set
-    from grasp_bench.signals import workers_ignore_sigint
 
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ConfigError(f"jobs must be an int >= 1, got {jobs!r}")
@@ -596,17 +611,10 @@ def make_dataset(out: Path, config: SceneDataConfig, progress: bool = False, job
         names = sorted({n for i in todo for n in scene_spec(config, i).objects})
         label_args = [(object_set.get(n).visual_mesh, label_dir, config.labels, n) for n in names]
         # spawn: workers must not inherit a parent's simulator or torch thread pools.
-        # The pool starts its workers inside a map's submits; started there, they leave Ctrl-C to the parent.
+        # The pool starts its workers inside the first submits; started there, they leave Ctrl-C to the parent.
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
-            with workers_ignore_sigint():
-                labelled = pool.map(_label_job, label_args)
-            for _ in tqdm(labelled, total=len(label_args), desc="object labels", disable=not progress):
-                pass
-            scene_args = [(out, i, config, label_dir) for i in todo]
-            with workers_ignore_sigint():
-                made = pool.map(_scene_job, scene_args)
-            for _ in tqdm(made, total=len(scene_args), desc="scenes", disable=not progress):
-                pass
+            _run_in_order(pool, _label_job, label_args, "object labels", progress)
+            _run_in_order(pool, _scene_job, [(out, i, config, label_dir) for i in todo], "scenes", progress)
     (out / "dataset.json").write_text(json.dumps({"format": "simgraspnet-1", "config": config.to_dict(),
                                                   "scenes": [f"scene_{i:04d}" for i in range(config.num_scenes)]},
                                                  indent=2, sort_keys=True))
