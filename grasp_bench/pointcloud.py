@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import CameraIntrinsics
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.workspace import Workspace
 
 __all__ = [

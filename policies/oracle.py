@@ -26,8 +26,8 @@ import numpy as np
 
 from grasp_bench.errors import ConfigError, PolicyError
 from grasp_bench.grasp import GraspSet
-from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.observation import Observation
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.pointcloud import FRANKA_HAND, GripperCollisionChecker, lowest_gripper_z
 from grasp_bench.policies.privileged import object_poses_and_meshes
 from grasp_bench.policies.pair_grasps import diverse_top_k, grasps_from_contact_pairs, tilt_angles

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.observation import CameraIntrinsics
+from grasp_bench.open3d_loader import load_open3d
 
 __all__ = ["MeshInstance", "RaycastRenderer", "RenderedFrame", "render"]
 

@@ -46,8 +46,8 @@ import torch
 import trimesh
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.grasp import approach_to_rotation
+from grasp_bench.open3d_loader import load_open3d
 from grasp_bench.pointcloud import GRASPNET_GRIPPER
 from grasp_bench.policies.neural.ops import furthest_point_sample, grasp_views
 
