@@ -21,7 +21,7 @@ def test_results_keep_at_least_the_ablation_weights():
     assert any(p.parent.name == "train1_400_scene_graspness" for p in KEPT)
 
 
-@pytest.mark.parametrize("path", KEPT, ids=lambda p: p.parent.name)
+@pytest.mark.parametrize("path", KEPT, ids=lambda p: str(p.parent.relative_to(RESULTS)))
 def test_kept_weights_load_and_produced_the_rows_beside_them(path):
     report = checkpoint_info(path)
     assert report.loads, report

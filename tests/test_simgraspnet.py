@@ -405,6 +405,7 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
         model.rotation.conv2.bias.zero_()
     s = score_checkpoint(model, tiny_dataset, num_points=2000, max_views=1)
     assert s.seed_views_distinct == 1.0 and s.top50_views == 1.0 and s.top50_views_nms == 1.0  # collapsed: caught
+    assert {line.split(' ')[0] for line in collapse_failures(s)} >= {"top50_views_nms", "seed_views_distinct"}
     # The same collapsed head at the labelled seeds of its top 50 still gives one view; the label-best views of
     # those seeds are what a perfect view head would span there (at least one).
     assert s.top50_views_labelled == 1.0 and s.top50_views_label_best >= 1.0
@@ -429,6 +430,7 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["family"] == "gsnet" and out["objectness_recall"] == 1.0 and out["ranking"] == "score"
+    assert out["collapse_failures"] == collapse_failures(s) and out["collapse_failures"]  # a collapsed head is named
     assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000",
                  "--views", "1", "--ranking", "graspness"]) == 0
     assert json.loads(capsys.readouterr().out)["score_std"] == 0.0

@@ -279,7 +279,7 @@ def cmd_checkpoint_half(args) -> int:
 
 def cmd_checkpoint_score(args) -> int:
     from grasp_bench.policies.neural.checkpoint import load_model
-    from grasp_bench.simgraspnet.score import score_checkpoint
+    from grasp_bench.simgraspnet.score import collapse_failures, score_checkpoint
 
     model = load_model(Path(args.path))
     points = args.num_points or (15000 if model.family == "gsnet" else 20000)  # the policies' defaults
@@ -287,7 +287,9 @@ def cmd_checkpoint_score(args) -> int:
                              lattice_masks=args.lattice_masks, ranking=args.ranking)
     print(json.dumps({"checkpoint": args.path, "family": model.family, "data": args.data, "num_points": points,
                       "graspness": args.graspness, "lattice_masks": args.lattice_masks, "ranking": args.ranking,
-                      **score.to_dict()}, indent=2))
+                      **score.to_dict(),
+                      # what tests/test_shipped_checkpoints.py would refuse (empty: these heads may ship)
+                      "collapse_failures": collapse_failures(score)}, indent=2))
     return EXIT_OK
 
 

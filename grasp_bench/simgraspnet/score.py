@@ -73,15 +73,19 @@ from grasp_bench.policies.neural.backbone import torch_threads, voxelize
 from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 
 # A checkpoint whose grasp heads fall below these on held-out views has collapsed (research/
-# neural_collapse.md: the old heads gave 1-2 views, ~1e-4 score spread, 1-4 widths). Set from the
-# label-replay policy on the delicate suite's seed-0 frames: its 50 best grasps spanned 11-19 of the 300
-# approach views (15-19 in the rerun of benchmarks/label_diagnostics.py, results/label_diagnostics.json),
-# so a head with fewer than half of the least of those has lost the view. Widths and scores of a working head vary with the object: over all its grasps, the
-# first overfit GSNet (results/overfit_gsnet/) gave 22.6 distinct 1 mm widths per view.
+# neural_collapse.md: the old heads gave 1-2 views, ~1e-4 score spread, 1-4 widths). The view floor is set
+# from the label-replay policy on the delicate suite's seed-0 frames (benchmarks/label_diagnostics.py,
+# results/label_diagnostics.json), counted after GraspNet's NMS for both: label replay lists many views at
+# each of a few points while a network decodes one view per seed, so before NMS the two counts measure
+# different things (label replay 15-19, a perfect view head at the networks' own seeds 6-7.5; docs/
+# neural_collapse.md, "Why top50_views fails"). After NMS label replay's 50 best span 6-8 views; a head
+# with fewer than half of the least of those (3) has lost the view. Until the thirteenth session the floor
+# was 6 on the count before NMS. Widths and scores of a working head vary with the object: over all its
+# grasps, the first overfit GSNet (results/overfit_gsnet/) gave 22.6 distinct 1 mm widths per view.
 # A view head must also pick more than a handful of views over a view's seeds: every GSNet overfit run whose
-# heads failed in the closed loop gave 1-3 (seed_views_distinct), and the 50 grasps of label replay alone
-# span 11-19, so the same floor as top50_views applies.
-COLLAPSE_THRESHOLDS = {"top50_views": 6.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0,
+# heads failed in the closed loop gave 1-3 (seed_views_distinct), so half the least of label replay's 11-19
+# (before NMS: every seed decodes its own view) is its floor.
+COLLAPSE_THRESHOLDS = {"top50_views_nms": 3.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0,
                        "seed_views_distinct": 6.0}
 
 

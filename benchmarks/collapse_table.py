@@ -1,0 +1,53 @@
+"""Every committed held-out score file against the shipping thresholds (simgraspnet.score.COLLAPSE_THRESHOLDS).
+
+    python benchmarks/collapse_table.py [--glob 'results/**/score_*val6000*.json'] [--out results/collapse_thresholds.md]
+
+One row per `grasp-bench checkpoint score` JSON: the grasp-head diagnostics the thresholds read, and the
+thresholds each file misses today. A score file written before a diagnostic existed shows it as missing
+(and fails that threshold), so rescore such a checkpoint rather than read its row as a verdict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+COLUMNS = ("top50_views", "top50_views_nms", "top50_views_labelled", "top50_views_label_best",
+           "seed_views_distinct", "widths_distinct", "score_std", "score_spearman", "top50_good_all")
+
+
+def table(paths: list[Path]) -> str:
+    """A markdown table of the score files at ``paths`` (repository-relative names), thresholds first."""
+    from grasp_bench.simgraspnet.score import COLLAPSE_THRESHOLDS, collapse_failures
+
+    nan = float("nan")
+    floors = ", ".join(f"{k} {'>' if k == 'score_spearman' else '>='} {v:g}" for k, v in COLLAPSE_THRESHOLDS.items())
+    lines = [f"Thresholds: {floors}.", "", "| score file | family | " + " | ".join(COLUMNS) + " | misses |",
+             "|---" * (len(COLUMNS) + 3) + "|"]
+    for path in paths:
+        row = json.loads(path.read_text())
+        values = {k: row.get(k, nan) for k in set(COLUMNS) | set(COLLAPSE_THRESHOLDS)}
+        misses = [line.split(" ")[0] for line in collapse_failures(SimpleNamespace(**values))]
+        cells = [f"{values[k]:.3g}" if values[k] == values[k] else "-" for k in COLUMNS]
+        lines.append(f"| `{path}` | {row.get('family', '?')} | " + " | ".join(cells) + f" | {', '.join(misses) or 'none'} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--glob", default="results/**/score_*val6000*.json", help="score files (recursive glob)")
+    ap.add_argument("--out", default="results/collapse_thresholds.md")
+    args = ap.parse_args()
+    paths = sorted(Path(p) for p in glob.glob(args.glob, recursive=True))
+    if not paths:
+        raise SystemExit(f"no score files match {args.glob!r}; run `grasp-bench checkpoint score` first")
+    text = table(paths)
+    Path(args.out).write_text(text)
+    print(text, end="")
+
+
+if __name__ == "__main__":
+    main()
