@@ -307,6 +307,23 @@ def test_half_precision_export_loads_and_keeps_metadata(models, tmp_path):
         export_half(src, tmp_path / "eco.fp16.tar")
 
 
+def test_equal_weights_and_metadata_give_equal_files(models, tmp_path):
+    """Determinism down to the file: the sha256 that run.json records must not depend on the save. safetensors
+    orders its header from a Rust HashMap, which changed the bytes (and the sha) of every save of a
+    bit-identical retrain before the header was sorted."""
+    import hashlib
+
+    meta = dict(epoch=3, step=2000, graspness="instance", num_points=15000, batch_size=2, data="/d", family="eco")
+    digests, halves = set(), set()
+    for i in range(4):
+        path = save_checkpoint(models["economicgrasp"], tmp_path / f"eco{i}.safetensors", **meta)
+        digests.add(hashlib.sha256(path.read_bytes()).hexdigest())
+        halves.add(export_half(path, tmp_path / f"eco{i}.fp16.safetensors")["sha256"])
+    assert len(digests) == 1 and len(halves) == 1
+    report = checkpoint_info(path)
+    assert report.loads and report.family == "economicgrasp"
+
+
 def test_eco_checkpoint_with_release_era_names_loads(models, tmp_path):
     sd = official_state_dict(models["economicgrasp"])
     renamed = {("rotation." + k[5:] if k.startswith("view.") else k): v for k, v in sd.items()}

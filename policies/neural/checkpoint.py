@@ -306,12 +306,27 @@ def save_checkpoint(model, path: Path | str, **metadata) -> Path:
     sd = {k: v.contiguous() for k, v in official_state_dict(model).items()}
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".safetensors":
-        from safetensors.torch import save_file
-
-        save_file(sd, str(path), metadata={k: json.dumps(v) for k, v in metadata.items()} or None)
+        _save_safetensors(sd, path, {k: json.dumps(v) for k, v in metadata.items()})
     else:
         torch.save({"model_state_dict": sd, **metadata}, path)
     return path
+
+
+def _save_safetensors(tensors: dict, path: Path, metadata: dict) -> None:
+    """``safetensors.torch.save_file`` with a canonical header, so equal weights and metadata give equal
+    bytes (and the sha256 that run.json records). safetensors writes its header JSON from a Rust HashMap,
+    whose order changes from one save to the next; the keys are sorted here. The data section and every
+    offset stay as written: the sorted header has the same length."""
+    from safetensors.torch import save
+
+    blob = bytearray(save(tensors, metadata=metadata or None))
+    n = int.from_bytes(blob[:8], "little")
+    header = json.dumps(json.loads(bytes(blob[8:8 + n])), sort_keys=True, separators=(",", ":"),
+                        ensure_ascii=False).encode()
+    if len(header) > n:  # cannot happen for safetensors' compact JSON; never write a shifted file
+        raise CheckpointError(f"canonical safetensors header of {path.name} is longer than the original")
+    blob[8:8 + n] = header.ljust(n, b" ")
+    path.write_bytes(bytes(blob))
 
 
 def export_half(src: Path | str, dst: Path | str) -> dict:
@@ -321,7 +336,6 @@ def export_half(src: Path | str, dst: Path | str) -> dict:
     import hashlib
 
     from safetensors import safe_open
-    from safetensors.torch import save_file
 
     src, dst = Path(src), Path(dst)
     if dst.suffix != ".safetensors":
@@ -334,7 +348,7 @@ def export_half(src: Path | str, dst: Path | str) -> dict:
             meta = dict(f.metadata() or {})
     half = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in sd.items()}
     dst.parent.mkdir(parents=True, exist_ok=True)
-    save_file(half, str(dst), metadata=meta or None)
+    _save_safetensors(half, dst, meta)
     back = official_state_dict(load_model(dst, family=model.family))
     change = max((float((back[k].float() - sd[k].float()).abs().max()) for k in sd if sd[k].is_floating_point()),
                  default=0.0)
