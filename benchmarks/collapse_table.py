@@ -20,7 +20,7 @@ COLUMNS = ("top50_views", "top50_views_nms", "top50_views_labelled", "top50_view
 
 
 def table(paths: list[Path]) -> str:
-    """A markdown table of the score files at ``paths`` (repository-relative names), thresholds first."""
+    """A markdown table of the score files at ``paths`` (named as given), the thresholds above it."""
     from grasp_bench.simgraspnet.score import COLLAPSE_THRESHOLDS, collapse_failures
 
     nan = float("nan")
@@ -32,7 +32,8 @@ def table(paths: list[Path]) -> str:
         values = {k: row.get(k, nan) for k in set(COLUMNS) | set(COLLAPSE_THRESHOLDS)}
         misses = [line.split(" ")[0] for line in collapse_failures(SimpleNamespace(**values))]
         cells = [f"{values[k]:.3g}" if values[k] == values[k] else "-" for k in COLUMNS]
-        lines.append(f"| `{path}` | {row.get('family', '?')} | " + " | ".join(cells) + f" | {', '.join(misses) or 'none'} |")
+        lines.append(f"| `{path}` | {row.get('family', '?')} | " + " | ".join(cells)
+                     + f" | {', '.join(misses) or 'none'} |")
     return "\n".join(lines) + "\n"
 
 

@@ -67,6 +67,6 @@ def test_collapse_check_catches_a_constant_grasp_head():
     collapsed = CheckpointScore(views=2, points=10, object_fraction=nan, objectness_accuracy=nan,
                                 objectness_precision=nan, objectness_recall=nan, graspness_mae=nan,
                                 graspness_pearson=nan, seed_recall=nan, seed_precision=nan, object_coverage=nan,
-                                objects=0, top50_views=1.0, top50_views_nms=1.0, widths_distinct=4.0, score_std=1e-4, score_spearman=nan,
-                                seed_views_distinct=1.0)
+                                objects=0, top50_views=1.0, top50_views_nms=1.0, widths_distinct=4.0, score_std=1e-4,
+                                score_spearman=nan, seed_views_distinct=1.0)
     assert len(collapse_failures(collapsed)) == 5

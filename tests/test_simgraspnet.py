@@ -430,7 +430,8 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["family"] == "gsnet" and out["objectness_recall"] == 1.0 and out["ranking"] == "score"
-    assert out["collapse_failures"] == collapse_failures(s) and out["collapse_failures"]  # a collapsed head is named
+    named = {line.split(" ")[0] for line in out["collapse_failures"]}
+    assert named >= {"top50_views_nms", "seed_views_distinct"}  # the CLI names the collapsed head's misses
     assert main(["checkpoint", "score", str(path), "--data", str(tiny_dataset), "--num-points", "2000",
                  "--views", "1", "--ranking", "graspness"]) == 0
     assert json.loads(capsys.readouterr().out)["score_std"] == 0.0

@@ -77,7 +77,7 @@ from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 # from the label-replay policy on the delicate suite's seed-0 frames (benchmarks/label_diagnostics.py,
 # results/label_diagnostics.json), counted after GraspNet's NMS for both: label replay lists many views at
 # each of a few points while a network decodes one view per seed, so before NMS the two counts measure
-# different things (label replay 15-19, a perfect view head at the networks' own seeds 6-7.5; docs/
+# different things (label replay 11-19, a perfect view head at the networks' own seeds 6-7.5; docs/
 # neural_collapse.md, "Why top50_views fails"). After NMS label replay's 50 best span 6-8 views; a head
 # with fewer than half of the least of those (3) has lost the view. Until the thirteenth session the floor
 # was 6 on the count before NMS. Widths and scores of a working head vary with the object: over all its
