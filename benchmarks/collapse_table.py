@@ -1,6 +1,6 @@
 """Every committed held-out score file against the shipping thresholds (simgraspnet.score.COLLAPSE_THRESHOLDS).
 
-    python benchmarks/collapse_table.py [--glob 'results/**/score_*val6000*.json'] [--out results/collapse_thresholds.md]
+    python benchmarks/collapse_table.py [--glob '{results,checkpoints}/**/score_*val6000*.json'] [--out results/collapse_thresholds.md]
 
 One row per `grasp-bench checkpoint score` JSON: the grasp-head diagnostics the thresholds read, and the
 thresholds each file misses today. A score file written before a diagnostic existed shows it as missing
@@ -16,7 +16,8 @@ from pathlib import Path
 from types import SimpleNamespace
 
 COLUMNS = ("top50_views", "top50_views_nms", "top50_views_labelled", "top50_views_label_best",
-           "seed_views_distinct", "widths_distinct", "score_std", "score_spearman", "top50_good_all")
+           "seed_views_distinct", "widths_distinct", "score_std", "score_spearman", "score_spearman_low",
+           "score_spearman_high", "top50_good_all")
 
 
 def table(paths: list[Path]) -> str:
@@ -37,12 +38,21 @@ def table(paths: list[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _alternatives(pattern: str) -> list[str]:
+    """Expand one leading ``{a,b}`` group (glob has none): ``{x,y}/**`` -> ``x/**``, ``y/**``."""
+    if pattern.startswith("{") and "}" in pattern:
+        head, rest = pattern[1:].split("}", 1)
+        return [alt + rest for alt in head.split(",")]
+    return [pattern]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--glob", default="results/**/score_*val6000*.json", help="score files (recursive glob)")
+    ap.add_argument("--glob", default="{results,checkpoints}/**/score_*val6000*.json",
+                    help="score files (recursive glob; {a,b} alternatives allowed)")
     ap.add_argument("--out", default="results/collapse_thresholds.md")
     args = ap.parse_args()
-    paths = sorted(Path(p) for p in glob.glob(args.glob, recursive=True))
+    paths = sorted({Path(p) for pattern in _alternatives(args.glob) for p in glob.glob(pattern, recursive=True)})
     if not paths:
         raise SystemExit(f"no score files match {args.glob!r}; run `grasp-bench checkpoint score` first")
     text = table(paths)

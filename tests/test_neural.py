@@ -4,6 +4,7 @@ determinism and a forward pass on a simulated delicate scene (random weights).""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -369,8 +370,12 @@ def test_wrong_files_raise_checkpoint_errors(models, tmp_path):
 def test_policies_refuse_without_checkpoint(name):
     from grasp_bench.policies.registry import make_policy
 
-    with pytest.raises(PolicyError, match="grasp-bench checkpoint info"):
+    with pytest.raises(PolicyError, match="grasp-bench checkpoint info") as err:
         make_policy(name)
+    family = POLICIES[name].family
+    shipped = sorted(Path(__file__).resolve().parents[1].glob(f"checkpoints/{family}-*/*.safetensors"))
+    for path in shipped:  # the refusal points at what this checkout ships
+        assert str(path.relative_to(Path(__file__).resolve().parents[1])) in str(err.value)
 
 
 def test_normal_prior_needs_a_matching_backbone(models):

@@ -9,16 +9,23 @@ from pathlib import Path
 from grasp_bench.cli.args import choices_text
 
 
-def _cmd_dataset_make(args) -> int:
+def dataset_config(args):
+    """The SceneDataConfig that ``dataset make`` builds from its parsed arguments."""
     from grasp_bench.simgraspnet.labels import LabelConfig
-    from grasp_bench.simgraspnet.scenes import ExecutionModel, SceneDataConfig, make_dataset
+    from grasp_bench.simgraspnet.scenes import ExecutionModel, SceneDataConfig
 
-    config = SceneDataConfig(
+    return SceneDataConfig(
         num_scenes=args.scenes, num_views=args.views, first_seed=args.seed, object_set=args.object_set,
         objects_per_scene=args.objects, noise_tier=args.noise, labels=LabelConfig(num_points=args.label_points),
         tripod_views=args.tripod_views, suite=args.suite or "",
         execution=None if args.graspnet_masks else ExecutionModel(), backend=args.backend,
     )
+
+
+def _cmd_dataset_make(args) -> int:
+    from grasp_bench.simgraspnet.scenes import make_dataset
+
+    config = dataset_config(args)
     out = make_dataset(Path(args.out), config, progress=not args.quiet, jobs=args.jobs)
     print(f"wrote {config.num_scenes} scene(s) x {config.num_views} view(s) to {out}")
     return 0

@@ -30,7 +30,8 @@ that outputs one constant grasp passes the seed scores above and fails these.
 * ``widths_distinct`` / ``score_std``: distinct widths (1 mm bins) and the spread of the scores over all
   decoded grasps of a view, averaged over views; ``score_spearman``: rank correlation, over all labelled
   seeds, between the predicted score and the label score of the decoded grasp (``1.1 - mu`` where the
-  label cell is a collision-free grasp, else 0);
+  label cell is a collision-free grasp, else 0), with ``score_spearman_low`` / ``_high`` its 95 % interval
+  over the scored views (views resampled whole: the view, not the seed, is the sampling unit);
 * ``view_top1_good``: share of labelled seeds whose predicted (argmax) view has label view graspness >= 0.5
   (1 = the point's best view), with ``view_top1_chance`` the same share for a view drawn uniformly;
   ``view_top5_recall``: share whose label-best view is among the 5 highest predicted views;
@@ -88,11 +89,18 @@ from grasp_bench.policies.neural.models import GRASPNESS_THRESHOLD
 COLLAPSE_THRESHOLDS = {"top50_views_nms": 3.0, "widths_distinct": 10.0, "score_std": 0.01, "score_spearman": 0.0,
                        "seed_views_distinct": 6.0}
 
+# The thresholds a small sample can judge. Views, widths and spread are per-view figures (averaged over
+# views), so one view of a pile already tells a constant head from a working one. The Spearman is one
+# statistic over every labelled seed of the scored views, and seeds of one view share its objects: its
+# sampling unit is the view, not the seed. Over two views of one pile it changed sign for the same
+# checkpoint (docs/neural_collapse.md, "The Spearman gate"), so it is judged on VAL only (shipping.py).
+PER_VIEW_THRESHOLDS = tuple(name for name in COLLAPSE_THRESHOLDS if name != "score_spearman")
 
-def collapse_failures(score) -> list[str]:
-    """The COLLAPSE_THRESHOLDS a CheckpointScore misses, as readable lines (empty: the heads work)."""
+
+def collapse_failures(score, names=tuple(COLLAPSE_THRESHOLDS)) -> list[str]:
+    """The COLLAPSE_THRESHOLDS (of ``names``) a CheckpointScore misses, as readable lines (empty: the heads work)."""
     out = []
-    for name, floor in COLLAPSE_THRESHOLDS.items():
+    for name, floor in ((n, COLLAPSE_THRESHOLDS[n]) for n in names):
         value = getattr(score, name)
         if not (value > floor if name == "score_spearman" else value >= floor):
             out.append(f"{name} = {value:.4g} (needs {'>' if name == 'score_spearman' else '>='} {floor:g})")
@@ -122,6 +130,8 @@ class CheckpointScore:
     widths_distinct: float = float("nan")
     score_std: float = float("nan")
     score_spearman: float = float("nan")
+    score_spearman_low: float = float("nan")
+    score_spearman_high: float = float("nan")
     view_top1_good: float = float("nan")
     view_top1_chance: float = float("nan")
     view_top5_recall: float = float("nan")
@@ -309,14 +319,13 @@ class _HeadTally:
         self.top5.append((top5 == lv.argmax(axis=1)[:, None]).any(axis=1))
 
     def result(self) -> dict:
-        from scipy.stats import spearmanr
-
         def mean(chunks) -> float:
             return float(np.mean(np.concatenate(chunks))) if chunks and sum(len(c) for c in chunks) else float("nan")
 
         ps = np.concatenate(self.pred_score) if self.pred_score else np.zeros(0)
         ls = np.concatenate(self.label_score) if self.label_score else np.zeros(0)
-        rho = float(spearmanr(ps, ls).statistic) if len(ps) > 2 and ps.std() > 0 and ls.std() > 0 else float("nan")
+        rho = _spearman(ps, ls)
+        low, high = _spearman_interval(self.pred_score, self.label_score)
         return {
             "top50_views": float(np.mean(self.views)) if self.views else float("nan"),
             "top50_views_nms": float(np.mean(self.views_nms)) if self.views_nms else float("nan"),
@@ -324,7 +333,7 @@ class _HeadTally:
             "top50_views_label_best": float(np.mean(self.views_best)) if self.views_best else float("nan"),
             "widths_distinct": float(np.mean(self.widths)) if self.widths else float("nan"),
             "score_std": float(np.mean(self.stds)) if self.stds else float("nan"),
-            "score_spearman": rho,
+            "score_spearman": rho, "score_spearman_low": low, "score_spearman_high": high,
             "view_top1_good": mean(self.top1_good), "view_top1_chance": mean(self.top1_chance),
             "view_top5_recall": mean(self.top5),
             "grasp_valid": float(np.mean(self.valid)) if self.valid else float("nan"),
@@ -340,6 +349,33 @@ class _HeadTally:
         kinds = np.concatenate(self.top_kind) if self.top_kind else np.zeros(0, int)
         return {f"top50_{name}": float(np.mean(kinds == k)) if len(kinds) else float("nan")
                 for k, name in enumerate(_TOP_KINDS)}
+
+
+def _spearman(pred: np.ndarray, label: np.ndarray) -> float:
+    from scipy.stats import spearmanr
+
+    ok = len(pred) > 2 and pred.std() > 0 and label.std() > 0
+    return float(spearmanr(pred, label).statistic) if ok else float("nan")
+
+
+def _spearman_interval(pred_views: list, label_views: list, draws: int = 1000) -> tuple[float, float]:
+    """95 % percentile interval of the pooled Spearman, resampling whole views with replacement (seeds of one
+    view share its objects, so the view is the sampling unit). Fixed seed: the same views give the same
+    interval. NaN for fewer than 5 views: n views allow C(2n-1, n) distinct resamples (3 for two views, 35
+    for four), too few for a 2.5 % tail; five allow 126."""
+    if len(pred_views) < 5:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(0)
+    stats = []
+    for _ in range(draws):
+        pick = rng.integers(0, len(pred_views), len(pred_views))
+        stats.append(_spearman(np.concatenate([pred_views[i] for i in pick]),
+                               np.concatenate([label_views[i] for i in pick])))
+    stats = np.asarray(stats)
+    stats = stats[np.isfinite(stats)]
+    if not len(stats):
+        return float("nan"), float("nan")
+    return float(np.percentile(stats, 2.5)), float(np.percentile(stats, 97.5))
 
 
 def _nms_order(rows: np.ndarray) -> np.ndarray:

@@ -141,6 +141,13 @@ class FineGraspConfig(NeuralConfig):
     """Normal estimation radius, metres (ROL ``infer.py::get_normal``: radius 0.1, max_nn 30)."""
 
 
+def _shipped_checkpoints(family: str) -> list[str]:
+    """The weights of ``family`` in a checkout's ``checkpoints/`` folder (paths relative to the checkout);
+    empty in an installed wheel, which carries none."""
+    root = Path(__file__).resolve().parents[2]
+    return sorted(str(p.relative_to(root)) for p in (root / "checkpoints").glob(f"{family}-*/*.safetensors"))
+
+
 class _NeuralPolicy:
     """A network from ``models.py`` behind the Policy protocol (see the module docstring)."""
 
@@ -157,8 +164,10 @@ class _NeuralPolicy:
             raise ConfigError(f"{self.name} takes a {self.config_class.__name__}, got {type(self.config).__name__}")
         if model is None:
             if checkpoint is None:
+                shipped = _shipped_checkpoints(self.family)
+                hint = f" This checkout ships {', '.join(shipped)} (see its MODEL_CARD.md)." if shipped else ""
                 raise PolicyError(
-                    f"policy {self.name!r} needs its weights: pass --checkpoint PATH. Official weights: "
+                    f"policy {self.name!r} needs its weights: pass --checkpoint PATH.{hint} Official weights: "
                     f"{OFFICIAL_SOURCES[self.family]}. Check a file with `grasp-bench checkpoint info PATH`."
                 )
             model = load_model(checkpoint, family=self.family)

@@ -1,0 +1,75 @@
+"""What a checkpoint must show before it ships in ``checkpoints/``: its heads judged on VAL.
+
+VAL is 12 random piles of the delicate set that no training run uses (pile seeds 6000-6011, 4 views each,
+half of them around the benchmark tripod; TRAIN1 uses seeds 1000-1399 and the benchmark suites their own
+layouts). A shipped checkpoint carries ``score_val6000.json``, the output of :data:`VAL_SCORE_COMMAND` on
+that very file, and it must clear every :data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there.
+The thresholds were set on data of this kind (label replay, full label density); the small pile that CI
+regenerates judges only the per-view ones (``score.PER_VIEW_THRESHOLDS``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+from grasp_bench.errors import ConfigError
+from grasp_bench.simgraspnet.scenes import SceneDataConfig
+from grasp_bench.simgraspnet.score import COLLAPSE_THRESHOLDS, collapse_failures
+
+VAL_RECIPE = {"num_scenes": 12, "num_views": 4, "first_seed": 6000, "tripod_views": 0.5}
+VAL_COMMAND = "grasp-bench dataset make --out VAL --scenes 12 --views 4 --tripod-views 0.5 --seed 6000 --jobs 2"
+VAL_SCORED_VIEWS = 12
+VAL_SCORE_COMMAND = ("grasp-bench checkpoint score CKPT --data VAL --views 12 --lattice-masks --num-points 15000 "
+                     "--graspness instance")
+SCORE_FILE = "score_val6000.json"
+
+
+def config_sha256(config: dict) -> str:
+    """sha256 of a dataset config (``SceneDataConfig.to_dict()`` or a ``dataset.json``'s ``config``), keys sorted."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
+
+
+def val_config() -> SceneDataConfig:
+    """The config :data:`VAL_COMMAND` builds with today's code (every other field at its default)."""
+    return SceneDataConfig(**VAL_RECIPE)
+
+
+def dataset_identity(root: Path | str) -> dict:
+    """What a score file records of the data it was scored on: the seeds, sizes and the config's sha256."""
+    path = Path(root) / "dataset.json"
+    if not path.is_file():
+        raise ConfigError(f"{root} is not a SimGraspNet dataset (no dataset.json); make one with "
+                                "`grasp-bench dataset make`")
+    config = json.loads(path.read_text())["config"]
+    return {**{k: config[k] for k in VAL_RECIPE}, "config_sha256": config_sha256(config)}
+
+
+def file_sha256(path: Path | str) -> str:
+    """sha256 of a file's bytes, hex."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def val_score_failures(score: dict, checkpoint: Path | str) -> list[str]:
+    """Why the VAL score file ``score`` (parsed JSON) does not let ``checkpoint`` ship; empty: it may.
+
+    The file must be of this checkpoint (its sha256), of VAL as today's code makes it (the config's sha256),
+    of at least :data:`VAL_SCORED_VIEWS` views, and its figures must clear every collapse threshold (read
+    from the figures, not from the file's own verdict)."""
+    out = []
+    digest = file_sha256(checkpoint)
+    if score.get("checkpoint_sha256") != digest:
+        out.append(f"scored another file (sha256 {score.get('checkpoint_sha256')!r}, this one is {digest}); "
+                   f"rescore: {VAL_SCORE_COMMAND}")
+    want = {**VAL_RECIPE, "config_sha256": config_sha256(val_config().to_dict())}
+    if score.get("data_identity") != want:
+        out.append(f"not scored on VAL as today's code makes it ({score.get('data_identity')!r} != {want!r}); "
+                   f"remake it ({VAL_COMMAND}) and rescore")
+    if not score.get("views", 0) >= VAL_SCORED_VIEWS:
+        out.append(f"scored {score.get('views')} views; VAL needs {VAL_SCORED_VIEWS} (--views {VAL_SCORED_VIEWS})")
+    nan = float("nan")
+    fields = {name: score.get(name, nan) for name in COLLAPSE_THRESHOLDS}
+    out += collapse_failures(SimpleNamespace(**fields))
+    return out
