@@ -33,3 +33,12 @@ def test_collapse_table_names_what_each_score_file_misses(tmp_path):
     assert verdict[str(paths[0])] == "none"
     assert verdict[str(paths[1])] == "top50_views_nms, widths_distinct, score_std, score_spearman, seed_views_distinct"
     assert verdict[str(paths[2])] == "top50_views_nms"  # a missing figure is a miss, never a pass
+
+
+def test_default_glob_reads_results_and_shipped_checkpoints():
+    """The table's default covers the kept runs and the shipped files alike ({a,b} expanded by hand: glob
+    has no braces)."""
+    script = _load_script()
+    assert script._alternatives("{results,checkpoints}/**/score_*val6000*.json") == [
+        "results/**/score_*val6000*.json", "checkpoints/**/score_*val6000*.json"]
+    assert script._alternatives("results/x.json") == ["results/x.json"]
