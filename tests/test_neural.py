@@ -367,15 +367,15 @@ def test_wrong_files_raise_checkpoint_errors(models, tmp_path):
 
 
 @pytest.mark.parametrize("name", list(POLICIES))
-def test_policies_refuse_without_checkpoint(name):
+def test_policies_refuse_without_checkpoint(name, monkeypatch):
     from grasp_bench.policies.registry import make_policy
 
+    repo = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(repo)  # a user in the checkout, as the README's commands are run
     with pytest.raises(PolicyError, match="grasp-bench checkpoint info") as err:
         make_policy(name)
-    family = POLICIES[name].family
-    shipped = sorted(Path(__file__).resolve().parents[1].glob(f"checkpoints/{family}-*/*.safetensors"))
-    for path in shipped:  # the refusal points at what this checkout ships
-        assert str(path.relative_to(Path(__file__).resolve().parents[1])) in str(err.value)
+    for path in sorted(repo.glob(f"checkpoints/{POLICIES[name].family}-*/*.safetensors")):
+        assert str(path.relative_to(repo)) in str(err.value)  # the refusal points at what the checkout ships
 
 
 def test_normal_prior_needs_a_matching_backbone(models):

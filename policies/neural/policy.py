@@ -142,10 +142,16 @@ class FineGraspConfig(NeuralConfig):
 
 
 def _shipped_checkpoints(family: str) -> list[str]:
-    """The weights of ``family`` in a checkout's ``checkpoints/`` folder (paths relative to the checkout);
-    empty in an installed wheel, which carries none."""
-    root = Path(__file__).resolve().parents[2]
-    return sorted(str(p.relative_to(root)) for p in (root / "checkpoints").glob(f"{family}-*/*.safetensors"))
+    """The weights of ``family`` in the ``checkpoints/`` folder of the working directory or of the source
+    checkout this module runs from (an editable install); an installed wheel carries none. Paths as a user
+    in the working directory would type them."""
+    found = set()
+    for root in (Path.cwd(), Path(__file__).resolve().parents[2]):
+        for path in (root / "checkpoints").glob(f"{family}-*/*.safetensors"):
+            path = path.resolve()
+            found.add(str(path.relative_to(Path.cwd().resolve())) if path.is_relative_to(Path.cwd().resolve())
+                      else str(path))
+    return sorted(found)
 
 
 class _NeuralPolicy:
