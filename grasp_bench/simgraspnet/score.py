@@ -93,7 +93,8 @@ COLLAPSE_THRESHOLDS = {"top50_views_nms": 3.0, "widths_distinct": 10.0, "score_s
 # views), so one view of a pile already tells a constant head from a working one. The Spearman is one
 # statistic over every labelled seed of the scored views, and seeds of one view share its objects: its
 # sampling unit is the view, not the seed. Over two views of one pile it changed sign for the same
-# checkpoint (docs/neural_collapse.md, "The Spearman gate"), so it is judged on VAL only (shipping.py).
+# checkpoint (docs/neural_collapse.md, "The Spearman gate, judged on VAL"), so it is judged on VAL only
+# (shipping.py).
 PER_VIEW_THRESHOLDS = tuple(name for name in COLLAPSE_THRESHOLDS if name != "score_spearman")
 
 

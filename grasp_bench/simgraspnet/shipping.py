@@ -4,8 +4,10 @@ VAL is 12 random piles of the delicate set that no training run uses (pile seeds
 half of them around the benchmark tripod; TRAIN1 uses seeds 1000-1399 and the benchmark suites their own
 layouts). A shipped checkpoint carries ``score_val6000.json``, the output of :data:`VAL_SCORE_COMMAND` on
 that very file, and it must clear every :data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there.
-The thresholds were set on data of this kind (label replay, full label density); the small pile that CI
-regenerates judges only the per-view ones (``score.PER_VIEW_THRESHOLDS``).
+The thresholds were set from label replay at full label density (512 points per object), as VAL is made;
+the small pile that CI regenerates (64 points per object, two views) judges only the per-view ones
+(``score.PER_VIEW_THRESHOLDS``): a rank correlation over two views flips sign from one view set to the
+next (docs/neural_collapse.md, "The Spearman gate, judged on VAL").
 """
 
 from __future__ import annotations
