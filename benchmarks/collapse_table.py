@@ -13,7 +13,6 @@ import argparse
 import glob
 import json
 from pathlib import Path
-from types import SimpleNamespace
 
 COLUMNS = ("top50_views", "top50_views_nms", "top50_views_labelled", "top50_views_label_best",
            "seed_views_distinct", "widths_distinct", "score_std", "score_spearman", "score_spearman_low",
@@ -22,7 +21,7 @@ COLUMNS = ("top50_views", "top50_views_nms", "top50_views_labelled", "top50_view
 
 def table(paths: list[Path]) -> str:
     """A markdown table of the score files at ``paths`` (named as given), the thresholds above it."""
-    from grasp_bench.simgraspnet.score import COLLAPSE_THRESHOLDS, collapse_failures
+    from grasp_bench.simgraspnet.score import COLLAPSE_THRESHOLDS, score_file_failures
 
     nan = float("nan")
     floors = ", ".join(f"{k} {'>' if k == 'score_spearman' else '>='} {v:g}" for k, v in COLLAPSE_THRESHOLDS.items())
@@ -30,9 +29,8 @@ def table(paths: list[Path]) -> str:
              "|---" * (len(COLUMNS) + 3) + "|"]
     for path in paths:
         row = json.loads(path.read_text())
-        values = {k: row.get(k, nan) for k in set(COLUMNS) | set(COLLAPSE_THRESHOLDS)}
-        misses = [line.split(" ")[0] for line in collapse_failures(SimpleNamespace(**values))]
-        cells = [f"{values[k]:.3g}" if values[k] == values[k] else "-" for k in COLUMNS]
+        misses = [line.split(" ")[0] for line in score_file_failures(row)]
+        cells = [f"{v:.3g}" if v == v else "-" for v in (row.get(k, nan) for k in COLUMNS)]
         lines.append(f"| `{path}` | {row.get('family', '?')} | " + " | ".join(cells)
                      + f" | {', '.join(misses) or 'none'} |")
     return "\n".join(lines) + "\n"

@@ -97,8 +97,8 @@ def test_committed_val_score_reproduces(path, tmp_path_factory):
            str(committed["views"]), "--num-points", str(committed["num_points"]), "--graspness",
            committed["graspness"], "--ranking", committed["ranking"]] + (["--lattice-masks"] if committed["lattice_masks"] else [])
     fresh = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
-    for key in ("checkpoint", "data"):
-        fresh.pop(key), committed.pop(key)
+    for key in ("checkpoint", "data"):  # paths, which differ between machines
+        del fresh[key], committed[key]
     assert fresh == committed
 
 
@@ -118,8 +118,8 @@ def test_collapse_check_catches_a_constant_grasp_head():
 def test_val_gate_names_what_a_score_file_lacks(tmp_path):
     """The VAL gate refuses a score of another file, of other data, of too few views, or with a figure under
     its threshold, each with a line that says so; the score of this file on VAL that clears all passes."""
-    from grasp_bench.simgraspnet.shipping import (VAL_RECIPE, config_sha256, file_sha256, val_config,
-                                                  val_score_failures)
+    from grasp_bench.protocol.provenance import file_sha256
+    from grasp_bench.simgraspnet.shipping import VAL_RECIPE, config_sha256, val_config, val_score_failures
 
     ckpt = tmp_path / "model.safetensors"
     ckpt.write_bytes(b"weights")

@@ -433,7 +433,8 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     named = {line.split(" ")[0] for line in out["collapse_failures"]}
     assert named >= {"top50_views_nms", "seed_views_distinct"}  # the CLI names the collapsed head's misses
     # what the shipping gate reads: the scored file and the data, by content
-    from grasp_bench.simgraspnet.shipping import dataset_identity, file_sha256
+    from grasp_bench.protocol.provenance import file_sha256
+    from grasp_bench.simgraspnet.shipping import dataset_identity
 
     assert out["checkpoint_sha256"] == file_sha256(path)
     assert out["data_identity"] == dataset_identity(tiny_dataset) and len(out["data_identity"]["config_sha256"]) == 64

@@ -280,14 +280,15 @@ def cmd_checkpoint_half(args) -> int:
 def cmd_checkpoint_score(args) -> int:
     from grasp_bench.policies.neural.checkpoint import load_model
     from grasp_bench.simgraspnet.score import collapse_failures, score_checkpoint
-    from grasp_bench.simgraspnet.shipping import dataset_identity, file_sha256
+    from grasp_bench.protocol.provenance import file_sha256
+    from grasp_bench.simgraspnet.shipping import dataset_identity
 
     model = load_model(Path(args.path))
     identity = dataset_identity(args.data)
     points = args.num_points or (15000 if model.family == "gsnet" else 20000)  # the policies' defaults
     score = score_checkpoint(model, Path(args.data), points, args.graspness, args.views, args.seed,
                              lattice_masks=args.lattice_masks, ranking=args.ranking)
-    print(json.dumps({"checkpoint": args.path, "checkpoint_sha256": file_sha256(args.path), "family": model.family,
+    print(json.dumps({"checkpoint": args.path, "checkpoint_sha256": file_sha256(Path(args.path)), "family": model.family,
                       "data": args.data, "data_identity": identity, "num_points": points,
                       "graspness": args.graspness, "lattice_masks": args.lattice_masks, "ranking": args.ranking,
                       **score.to_dict(),

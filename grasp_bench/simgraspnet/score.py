@@ -108,6 +108,14 @@ def collapse_failures(score, names=tuple(COLLAPSE_THRESHOLDS)) -> list[str]:
     return out
 
 
+def score_file_failures(row: dict, names=tuple(COLLAPSE_THRESHOLDS)) -> list[str]:
+    """``collapse_failures`` of a ``checkpoint score`` JSON (parsed), read from its figures, not from its own
+    verdict; a figure the file lacks (written before it existed) is a miss, never a pass."""
+    from types import SimpleNamespace
+
+    return collapse_failures(SimpleNamespace(**{n: row.get(n, float("nan")) for n in names}), names)
+
+
 @dataclass(frozen=True)
 class CheckpointScore:
     """Scores pooled over every point of the scored views (fractions in 0-1)."""

@@ -15,11 +15,11 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from types import SimpleNamespace
 
 from grasp_bench.errors import ConfigError
 from grasp_bench.simgraspnet.scenes import SceneDataConfig
-from grasp_bench.simgraspnet.score import COLLAPSE_THRESHOLDS, collapse_failures
+from grasp_bench.protocol.provenance import file_sha256
+from grasp_bench.simgraspnet.score import score_file_failures
 
 VAL_RECIPE = {"num_scenes": 12, "num_views": 4, "first_seed": 6000, "tripod_views": 0.5}
 VAL_COMMAND = "grasp-bench dataset make --out VAL --scenes 12 --views 4 --tripod-views 0.5 --seed 6000 --jobs 2"
@@ -49,11 +49,6 @@ def dataset_identity(root: Path | str) -> dict:
     return {**{k: config[k] for k in VAL_RECIPE}, "config_sha256": config_sha256(config)}
 
 
-def file_sha256(path: Path | str) -> str:
-    """sha256 of a file's bytes, hex."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def val_score_failures(score: dict, checkpoint: Path | str) -> list[str]:
     """Why the VAL score file ``score`` (parsed JSON) does not let ``checkpoint`` ship; empty: it may.
 
@@ -61,7 +56,7 @@ def val_score_failures(score: dict, checkpoint: Path | str) -> list[str]:
     of at least :data:`VAL_SCORED_VIEWS` views, and its figures must clear every collapse threshold (read
     from the figures, not from the file's own verdict)."""
     out = []
-    digest = file_sha256(checkpoint)
+    digest = file_sha256(Path(checkpoint))
     if score.get("checkpoint_sha256") != digest:
         out.append(f"scored another file (sha256 {score.get('checkpoint_sha256')!r}, this one is {digest}); "
                    f"rescore: {VAL_SCORE_COMMAND}")
@@ -71,7 +66,5 @@ def val_score_failures(score: dict, checkpoint: Path | str) -> list[str]:
                    f"remake it ({VAL_COMMAND}) and rescore")
     if not score.get("views", 0) >= VAL_SCORED_VIEWS:
         out.append(f"scored {score.get('views')} views; VAL needs {VAL_SCORED_VIEWS} (--views {VAL_SCORED_VIEWS})")
-    nan = float("nan")
-    fields = {name: score.get(name, nan) for name in COLLAPSE_THRESHOLDS}
-    out += collapse_failures(SimpleNamespace(**fields))
+    out += score_file_failures(score)
     return out

@@ -145,13 +145,10 @@ def _shipped_checkpoints(family: str) -> list[str]:
     """The weights of ``family`` in the ``checkpoints/`` folder of the working directory or of the source
     checkout this module runs from (an editable install); an installed wheel carries none. Paths as a user
     in the working directory would type them."""
-    found = set()
-    for root in (Path.cwd(), Path(__file__).resolve().parents[2]):
-        for path in (root / "checkpoints").glob(f"{family}-*/*.safetensors"):
-            path = path.resolve()
-            found.add(str(path.relative_to(Path.cwd().resolve())) if path.is_relative_to(Path.cwd().resolve())
-                      else str(path))
-    return sorted(found)
+    cwd = Path.cwd().resolve()
+    found = {path.resolve() for root in (cwd, Path(__file__).resolve().parents[2])
+             for path in (root / "checkpoints").glob(f"{family}-*/*.safetensors")}
+    return sorted(str(p.relative_to(cwd)) if p.is_relative_to(cwd) else str(p) for p in found)
 
 
 class _NeuralPolicy:
