@@ -94,6 +94,13 @@ def test_bad_seeds_are_a_usage_error(seeds, message, capsys):
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("steps", ["0", "-3", "often"])
+def test_train_save_every_must_be_a_positive_step_count(steps, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--model", "gsnet", "--data", "d", "--out", "o.safetensors", "--save-every", steps])
+    assert exc.value.code == 2 and f"whole number >= 1, got {steps!r}" in capsys.readouterr().err
+
+
 def test_list_shows_builtins_and_an_installed_plugin(tmp_path):
     # A lab's policy package, installed as a distribution with an entry point, and nothing else.
     write_plugin_distribution(tmp_path, "labpolicy", "lab", "LabPolicy", """

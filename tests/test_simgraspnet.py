@@ -166,6 +166,95 @@ def test_resume_after_a_kill_drops_the_log_rows_its_state_never_reached(tiny_dat
     assert [r["step"] for r in rows] == [1, 2, 3] and rows[-1]["loss"] != 9.9
 
 
+@pytest.fixture(scope="module")
+def three_view_dataset(tmp_path_factory):
+    """One scene seen from three cameras: with batch size 1 an epoch takes three steps, so a run can stop
+    inside one."""
+    root = tmp_path_factory.mktemp("simgraspnet3")
+    make_dataset(root, SceneDataConfig(num_scenes=1, num_views=3, objects_per_scene=2,
+                                       labels=LabelConfig(num_points=48)))
+    return root
+
+
+def _loss_rows(ckpt) -> list[dict]:
+    from grasp_bench.simgraspnet.train import log_path
+
+    rows = [json.loads(line) for line in log_path(ckpt).read_text().splitlines()]
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def test_a_run_stopped_inside_epochs_and_resumed_equals_one_that_never_stopped(three_view_dataset, tmp_path):
+    """Stopped after step 2 (inside epoch 1) and after step 4 (inside epoch 2), then resumed to the end:
+    the same loss rows and the same weights, bit for bit, as the uninterrupted run (the state keeps the
+    epoch's view order and position, not only the step)."""
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    cfg = TrainConfig(model="gsnet", steps=7, batch_size=1, num_points=1500, num_seeds=32, lr=1e-3)
+    whole = tmp_path / "whole" / "gsnet.safetensors"
+    train(three_view_dataset, whole, cfg)
+    pieces = tmp_path / "pieces" / "gsnet.safetensors"
+    first = train(three_view_dataset, pieces, cfg, max_steps=2)
+    assert first["stopped_early"] and first["total_steps"] == 2
+    train(three_view_dataset, pieces, cfg, resume=True, max_steps=2)
+    train(three_view_dataset, pieces, cfg, resume=True)
+    assert len(_loss_rows(whole)) == 7 and _loss_rows(pieces) == _loss_rows(whole)
+    assert pieces.read_bytes() == whole.read_bytes()
+
+
+def test_save_every_lets_a_crashed_run_resume_from_its_last_save(three_view_dataset, tmp_path, monkeypatch):
+    """With ``save_every=2`` a run killed in step 5 (inside epoch 2) resumes from the state saved after
+    step 4, inside that epoch, trains steps 5-6 and ends equal to the uninterrupted run; no partial file is
+    left behind."""
+    import grasp_bench.simgraspnet.train as train_module
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    cfg = TrainConfig(model="gsnet", steps=6, batch_size=1, num_points=1500, num_seeds=32, lr=1e-3)
+    whole = tmp_path / "whole" / "gsnet.safetensors"
+    train(three_view_dataset, whole, cfg)
+
+    real, calls = train_module._batch_gradients, []
+
+    def crash_in_step_5(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:
+            raise KeyboardInterrupt("simulated kill")
+        return real(*args, **kwargs)
+
+    crashed = tmp_path / "crashed" / "gsnet.safetensors"
+    monkeypatch.setattr(train_module, "_batch_gradients", crash_in_step_5)
+    with pytest.raises(KeyboardInterrupt):
+        train(three_view_dataset, crashed, cfg, save_every=2)
+    monkeypatch.setattr(train_module, "_batch_gradients", real)
+    state = torch.load(train_module._state_path(crashed), weights_only=True)
+    assert state["step"] == 4 and state["epoch"] == 1 and state["batch"] == 1  # saved inside epoch 2
+    train(three_view_dataset, crashed, cfg, resume=True)
+    assert _loss_rows(crashed) == _loss_rows(whole)
+    assert crashed.read_bytes() == whole.read_bytes()
+    assert not list(crashed.parent.glob("*.partial*"))
+
+
+def test_two_process_run_stopped_inside_an_epoch_resumes_to_the_uninterrupted_run(three_view_dataset, tmp_path):
+    """The same exactness over 2 gloo processes (each process's own point-sampling generator is gathered into
+    the state): stopped after step 1 of a 2-step epoch, resumed, equal to the run that never stopped."""
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    cfg = TrainConfig(model="gsnet", steps=3, batch_size=2, num_points=1500, num_seeds=32, lr=1e-3)
+    whole = tmp_path / "whole" / "gsnet.safetensors"
+    train(three_view_dataset, whole, cfg, processes=2)
+    pieces = tmp_path / "pieces" / "gsnet.safetensors"
+    train(three_view_dataset, pieces, cfg, max_steps=1, processes=2, save_every=1)
+    train(three_view_dataset, pieces, cfg, resume=True, processes=2, save_every=1)
+    assert len(_loss_rows(whole)) == 3 and _loss_rows(pieces) == _loss_rows(whole)
+    assert pieces.read_bytes() == whole.read_bytes()
+
+
+def test_save_every_must_be_a_positive_step_count(tiny_dataset, tmp_path):
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    with pytest.raises(ConfigError, match="save_every"):
+        train(tiny_dataset, tmp_path / "g.tar", TrainConfig(model="gsnet", steps=1), save_every=0)
+
+
 def test_training_reduces_loss_resumes_and_reloads(tiny_dataset, tmp_path):
     from grasp_bench.policies.neural.backbone import voxelize
     from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint

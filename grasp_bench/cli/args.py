@@ -69,6 +69,17 @@ def parse_seeds(text: list[str]) -> tuple[int, ...]:
     return tuple(dict.fromkeys(seeds))
 
 
+def positive_int(text: str) -> int:
+    """A whole number >= 1 for an argparse option; raises ArgumentTypeError on anything else."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """Add one flag per shorthand setting (``--noise``, ``--grip-force-n``, ...) and ``--set``."""
     defaults = flatten(BenchConfig())

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from grasp_bench.cli.args import choices_text
+from grasp_bench.cli.args import choices_text, positive_int
 
 
 def dataset_config(args):
@@ -70,7 +70,8 @@ def _cmd_train(args) -> int:
         view_loss=args.view_loss, table_negatives=args.table_negatives,
     )
     summary = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, max_steps=args.max_steps,
-                    max_minutes=args.max_minutes, processes=args.processes, keep_epochs=args.keep_epochs)
+                    max_minutes=args.max_minutes, processes=args.processes, keep_epochs=args.keep_epochs,
+                    save_every=args.save_every)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -119,6 +120,9 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many optimiser steps")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget: stop after the step that reaches it and save (resumable)")
+    p.add_argument("--save-every", type=positive_int, default=100, metavar="STEPS",
+                   help="also save the checkpoint and the resumable state every STEPS optimiser steps within an "
+                        "epoch (default 100), so a killed run loses at most that many steps")
     p.add_argument("--keep-epochs", action="store_true",
                    help="also keep each epoch's checkpoint as OUT-STEM.stepN.SUFFIX (N: optimiser steps), to score "
                         "the learning curve afterwards")

@@ -516,12 +516,16 @@ def epoch_checkpoint_path(ckpt: Path, step: int) -> Path:
 
 def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool = False, progress: bool = False,
           max_steps: int | None = None, max_minutes: float | None = None, processes: int = 1,
-          keep_epochs: bool = False) -> dict:
-    """Train and write ``out`` (official key layout, via ``save_checkpoint``) after every epoch, the optimiser
-    state beside it (``out.train_state.pt``) and one JSON row per step to ``out.losses.jsonl``;
-    ``keep_epochs`` also keeps a copy of each completed epoch's checkpoint (``epoch_checkpoint_path``). ``resume``
-    continues from both files. ``max_steps`` (optimiser steps) and ``max_minutes`` (wall clock of this call)
-    stop early and save; the schedule stays the one ``config.epochs`` sets. Returns a summary dict.
+          keep_epochs: bool = False, save_every: int | None = None) -> dict:
+    """Train and write ``out`` (official key layout, via ``save_checkpoint``) after every epoch, and every
+    ``save_every`` optimiser steps within one, the training state beside it (``out.train_state.pt``: weights,
+    optimiser, schedule, random generators, the epoch's view order and position) and one JSON row per step
+    to ``out.losses.jsonl``; ``keep_epochs`` also keeps a copy of each completed epoch's checkpoint
+    (``epoch_checkpoint_path``). ``resume`` continues from the state at the very batch it reached, so a run
+    stopped or killed and resumed takes the same steps, bit for bit, as one that never stopped (the steps a
+    kill cut off after the last save are trained again). ``max_steps`` (optimiser steps) and ``max_minutes``
+    (wall clock of this call) stop early and save; the schedule stays the one ``config`` sets. Returns a
+    summary dict.
 
     ``processes`` > 1 trains one model data-parallel over that many CPU processes (torch.distributed,
     gloo): each computes the losses of its share of every batch single-threaded (spconv on CPU is only
@@ -529,8 +533,11 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
     optimiser step, so the weights stay identical. The batch and the schedule do not change with it."""
     if not (isinstance(processes, int) and processes >= 1):
         raise ConfigError(f"processes must be an int >= 1, got {processes!r}")
+    if save_every is not None and not (isinstance(save_every, int) and save_every >= 1):
+        raise ConfigError(f"save_every must be an int >= 1 (optimiser steps) or None, got {save_every!r}")
     if processes == 1:
-        return _train_rank(0, 1, None, data, out, config, resume, progress, max_steps, max_minutes, keep_epochs)
+        return _train_rank(0, 1, None, data, out, config, resume, progress, max_steps, max_minutes, keep_epochs,
+                           save_every)
     import tempfile
 
     import torch.multiprocessing as mp
@@ -543,7 +550,7 @@ def train(data: Path | str, out: Path | str, config: TrainConfig, resume: bool =
         summary_file = Path(tmp) / "summary.json"
         mp.spawn(_train_worker, nprocs=processes, join=True,
                  args=(processes, rendezvous, str(summary_file), data, out, config, resume, progress, max_steps,
-                       max_minutes, keep_epochs))
+                       max_minutes, keep_epochs, save_every))
         return json.loads(summary_file.read_text())
 
 
@@ -560,11 +567,12 @@ def _train_worker(rank: int, world: int, rendezvous: str, summary_file: str, *ar
 
 
 def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, resume: bool, progress: bool,
-                max_steps: int | None, max_minutes: float | None, keep_epochs: bool = False) -> dict:
+                max_steps: int | None, max_minutes: float | None, keep_epochs: bool = False,
+                save_every: int | None = None) -> dict:
     """The training loop of one process (``dist`` is torch.distributed when ``world`` > 1, else None)."""
     from tqdm import tqdm
 
-    from grasp_bench.policies.neural.checkpoint import load_model, save_checkpoint
+    from grasp_bench.policies.neural.checkpoint import load_model
     from grasp_bench.policies.neural.models import build_model
 
     cfg = config.resolved()
@@ -576,11 +584,15 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
         state_file = _state_path(out)
         if not (out.exists() and state_file.exists()):
             raise ConfigError(f"--resume needs {out} and {state_file}; train without --resume first")
-        model = load_model(out, family=cfg.model)
         state = torch.load(state_file, weights_only=True)
         if int(state.get("processes", 1)) != world:
             raise ConfigError(f"{state_file} was written by a run on {state.get('processes', 1)} process(es); "
                               f"resume it with --processes {state.get('processes', 1)}")
+        if "model" in state:  # the weights of the state's own step (a kill between two writes cannot mix steps)
+            model = build_model(cfg.model)
+            model.load_state_dict(state["model"], strict=True)
+        else:  # a state from before the weights were kept in it: they are the checkpoint's
+            model = load_model(out, family=cfg.model)
     else:
         model, state = build_model(cfg.model), None
     model.to(cfg.device).train()
@@ -603,6 +615,10 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
         gen.set_state(state["torch_rng"][rank] if world > 1 else state["torch_rng"])
         if world > 1:
             sample_rng.bit_generator.state = state["sample_rngs"][rank]
+    # Where an unfinished epoch stands: its view order and the next batch. None: the next epoch draws its own.
+    position = None
+    if state is not None and state.get("order") is not None:
+        position = (state["order"].numpy(), int(state["batch"]))
     log_file = log_path(out)
     if rank == 0:
         log_file.parent.mkdir(parents=True, exist_ok=True)
@@ -617,10 +633,15 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
         for epoch in range(start_epoch, num_epochs):
             if step >= total_steps:
                 break
-            order = rng.permutation(len(dataset))
-            n_batches = min(steps_per_epoch, total_steps - step)
-            bar = tqdm(range(n_batches), desc=f"epoch {epoch + 1}/{num_epochs}", disable=not progress or rank > 0)
+            if position is not None:
+                (order, first), position = position, None
+            else:
+                order, first = rng.permutation(len(dataset)), 0
+            n_batches = min(steps_per_epoch, first + total_steps - step)
+            bar = tqdm(range(first, n_batches), desc=f"epoch {epoch + 1}/{num_epochs}", initial=first,
+                       total=n_batches, disable=not progress or rank > 0)
             stopped = False
+            b = first - 1
             for b in bar:
                 opt.zero_grad(set_to_none=True)
                 batch = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
@@ -652,27 +673,17 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
                 if stop:
                     stopped = True
                     break
-            # An epoch cut short (max_steps, max_minutes) starts again on --resume, with a fresh view order; the
-            # optimiser steps already taken stand, so the step count and the schedule go on from where they were
-            # and the run still ends after cfg.steps steps (its last epoch cut short by as many batches).
-            finished = not stopped or b == n_batches - 1
-            next_epoch = epoch + 1 if finished else epoch
-            torch_states = gen.get_state()
-            sample_states = None
-            if world > 1:
-                gathered: list = [None] * world
-                dist.all_gather_object(gathered, (gen.get_state(), sample_rng.bit_generator.state))
-                torch_states = [g[0] for g in gathered]
-                sample_states = [g[1] for g in gathered]
-            if rank == 0:
-                save_checkpoint(model, out, epoch=next_epoch, family=cfg.model, step=step, graspness=cfg.graspness,
-                                num_points=cfg.num_points, batch_size=cfg.batch_size, data=str(dataset.root))
-                torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "epoch": next_epoch,
-                            "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": torch_states,
-                            "sample_rngs": sample_states, "processes": world, "config": asdict(cfg)},
-                           _state_path(out))
-                if keep_epochs and finished:
-                    shutil.copyfile(out, epoch_checkpoint_path(out, step))
+                if save_every is not None and step % save_every == 0 and b < n_batches - 1:
+                    _save_training_state(model, opt, sched, rng, sample_rng, gen, world, dist, rank, out, cfg,
+                                         dataset, epoch=epoch, step=step, order=order, next_batch=b + 1)
+            # An epoch cut short (max_steps, max_minutes) keeps its view order and position in the state, so
+            # --resume goes on with its next batch; the run still ends after cfg.steps steps.
+            finished = b == n_batches - 1
+            _save_training_state(model, opt, sched, rng, sample_rng, gen, world, dist, rank, out, cfg, dataset,
+                                 epoch=epoch + 1 if finished else epoch, step=step,
+                                 order=None if finished else order, next_batch=None if finished else b + 1)
+            if rank == 0 and keep_epochs and finished:
+                shutil.copyfile(out, epoch_checkpoint_path(out, step))
             if stopped:
                 break
     torch.set_num_threads(threads)
@@ -680,6 +691,37 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
     return {"steps": n_steps, "total_steps": step, "stopped_early": stopped, "seconds": elapsed,
             "processes": world, "iterations_per_s": n_steps * cfg.batch_size / elapsed if elapsed else 0.0,
             "last": last, "checkpoint": str(out), "log": str(log_file)}
+
+
+def _save_training_state(model, opt, sched, rng, sample_rng, gen, world: int, dist, rank: int, out: Path,
+                         cfg: TrainConfig, dataset, *, epoch: int, step: int, order, next_batch) -> None:
+    """Write the checkpoint ``out`` and the state a resume needs (every process gathers its generators to
+    rank 0, which writes). ``epoch`` is the one to run next; ``order`` and ``next_batch`` (None at an epoch's
+    end) say where in it. Each file is written whole to a temporary name and then renamed over the old one, so
+    a kill mid-write leaves the previous file, never a torn one."""
+    from grasp_bench.policies.neural.checkpoint import save_checkpoint
+
+    torch_states, sample_states = gen.get_state(), None
+    if world > 1:
+        gathered: list = [None] * world
+        dist.all_gather_object(gathered, (gen.get_state(), sample_rng.bit_generator.state))
+        torch_states = [g[0] for g in gathered]
+        sample_states = [g[1] for g in gathered]
+    if rank != 0:
+        return
+    state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+             "epoch": epoch, "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": torch_states,
+             "sample_rngs": sample_states, "processes": world, "config": asdict(cfg),
+             "order": None if order is None else torch.from_numpy(np.asarray(order, dtype=np.int64)),
+             "batch": next_batch}
+    state_file = _state_path(out)
+    partial = state_file.with_name(state_file.name + ".partial")
+    torch.save(state, partial)
+    partial.replace(state_file)
+    partial = out.with_name(out.stem + ".partial" + out.suffix)  # the suffix picks save_checkpoint's format
+    save_checkpoint(model, partial, epoch=epoch, family=cfg.model, step=step, graspness=cfg.graspness,
+                    num_points=cfg.num_points, batch_size=cfg.batch_size, data=str(dataset.root))
+    partial.replace(out)
 
 
 def _truncate_log(log_file: Path, step: int) -> None:
