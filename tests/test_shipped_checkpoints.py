@@ -88,7 +88,7 @@ def test_committed_val_score_reproduces(path, tmp_path_factory):
     committed = json.loads((path.parent / SCORE_FILE).read_text())
     val = os.environ.get("GRASP_BENCH_VAL")
     if not val:
-        val = str(tmp_path_factory.getbasetemp() / "val6000")
+        val = str(tmp_path_factory.getbasetemp() / "val48")
         if not (Path(val) / "dataset.json").is_file():
             args = VAL_COMMAND.replace("VAL", val).split()[1:]
             subprocess.run([sys.executable, "-m", "grasp_bench.cli", *args, "--quiet"], check=True)
@@ -123,12 +123,12 @@ def test_val_gate_names_what_a_score_file_lacks(tmp_path):
 
     ckpt = tmp_path / "model.safetensors"
     ckpt.write_bytes(b"weights")
-    good = {"checkpoint_sha256": file_sha256(ckpt), "views": 12,
+    good = {"checkpoint_sha256": file_sha256(ckpt), "views": 192,
             "data_identity": {**VAL_RECIPE, "config_sha256": config_sha256(val_config().to_dict())},
             "top50_views_nms": 6.6, "widths_distinct": 35.0, "score_std": 0.07, "score_spearman": 0.3,
             "seed_views_distinct": 8.6}
     assert val_score_failures(good, ckpt) == []
-    cases = {"checkpoint_sha256": "0" * 64, "views": 2, "score_spearman": -0.5,
+    cases = {"checkpoint_sha256": "0" * 64, "views": 12, "score_spearman": -0.5,
              "data_identity": {**good["data_identity"], "first_seed": 5000}}
     for key, value in cases.items():
         failures = val_score_failures({**good, key: value}, ckpt)

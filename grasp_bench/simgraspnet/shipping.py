@@ -1,9 +1,13 @@
 """What a checkpoint must show before it ships in ``checkpoints/``: its heads judged on VAL.
 
-VAL is 12 random piles of the delicate set that no training run uses (pile seeds 6000-6011, 4 views each,
+VAL is 48 random piles of the delicate set that no training run uses (pile seeds 6000-6047, 4 views each,
 half of them around the benchmark tripod; TRAIN1 uses seeds 1000-1399 and the benchmark suites their own
-layouts). A shipped checkpoint carries ``score_val6000.json``, the output of :data:`VAL_SCORE_COMMAND` on
-that very file, and it must clear every :data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there.
+layouts), scored on all 192 views. Until session 18 it was the first 12 of those piles (byte for byte the
+same) scored on 12 views, too few for the rank correlation: its 95 % interval was 0.4 to 1.2 wide
+(docs/neural_collapse.md, "The Spearman gate on 48 views, and the rule for a larger VAL").
+
+A shipped checkpoint carries ``score_val6000.json`` (named for VAL's first seed), the output of
+:data:`VAL_SCORE_COMMAND` on that very file, and it must clear every :data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there.
 The thresholds were set from label replay at full label density (512 points per object), as VAL is made;
 the small pile that CI regenerates (64 points per object, two views) judges only the per-view ones
 (``score.PER_VIEW_THRESHOLDS``): a rank correlation over two views flips sign from one view set to the
@@ -21,10 +25,10 @@ from grasp_bench.simgraspnet.scenes import SceneDataConfig
 from grasp_bench.protocol.provenance import file_sha256
 from grasp_bench.simgraspnet.score import score_file_failures
 
-VAL_RECIPE = {"num_scenes": 12, "num_views": 4, "first_seed": 6000, "tripod_views": 0.5}
-VAL_COMMAND = "grasp-bench dataset make --out VAL --scenes 12 --views 4 --tripod-views 0.5 --seed 6000 --jobs 2"
-VAL_SCORED_VIEWS = 12
-VAL_SCORE_COMMAND = ("grasp-bench checkpoint score CKPT --data VAL --views 12 --lattice-masks --num-points 15000 "
+VAL_RECIPE = {"num_scenes": 48, "num_views": 4, "first_seed": 6000, "tripod_views": 0.5}
+VAL_COMMAND = "grasp-bench dataset make --out VAL --scenes 48 --views 4 --tripod-views 0.5 --seed 6000 --jobs 2"
+VAL_SCORED_VIEWS = 192
+VAL_SCORE_COMMAND = ("grasp-bench checkpoint score CKPT --data VAL --lattice-masks --num-points 15000 "
                      "--graspness instance")
 SCORE_FILE = "score_val6000.json"
 
