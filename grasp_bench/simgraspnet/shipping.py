@@ -7,11 +7,11 @@ same) scored on 12 views, too few for the rank correlation: its 95 % interval wa
 (docs/neural_collapse.md, "The Spearman gate on 48 views, and the rule for a larger VAL").
 
 A shipped checkpoint carries ``score_val6000.json`` (named for VAL's first seed), the output of
-:data:`VAL_SCORE_COMMAND` on that very file, and it must clear every :data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there.
-The thresholds were set from label replay at full label density (512 points per object), as VAL is made;
-the small pile that CI regenerates (64 points per object, two views) judges only the per-view ones
-(``score.PER_VIEW_THRESHOLDS``): a rank correlation over two views flips sign from one view set to the
-next (docs/neural_collapse.md, "The Spearman gate, judged on VAL").
+:data:`VAL_SCORE_COMMAND` on that very file, and it must clear every
+:data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there. The thresholds were set from label
+replay at full label density (512 points per object), as VAL is made; the small pile that CI regenerates
+(64 points per object, two views) judges only the per-view ones (``score.PER_VIEW_THRESHOLDS``): a rank
+correlation over two views flips sign from one view set to the next (docs/neural_collapse.md, "The Spearman gate, judged on VAL").
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from grasp_bench.simgraspnet.score import score_file_failures
 
 VAL_RECIPE = {"num_scenes": 48, "num_views": 4, "first_seed": 6000, "tripod_views": 0.5}
 VAL_COMMAND = "grasp-bench dataset make --out VAL --scenes 48 --views 4 --tripod-views 0.5 --seed 6000 --jobs 2"
-VAL_SCORED_VIEWS = 192
+VAL_SCORED_VIEWS = VAL_RECIPE["num_scenes"] * VAL_RECIPE["num_views"]  # every view of VAL: 192
 VAL_SCORE_COMMAND = ("grasp-bench checkpoint score CKPT --data VAL --lattice-masks --num-points 15000 "
                      "--graspness instance")
 SCORE_FILE = "score_val6000.json"
