@@ -248,6 +248,25 @@ def test_two_process_run_stopped_inside_an_epoch_resumes_to_the_uninterrupted_ru
     assert pieces.read_bytes() == whole.read_bytes()
 
 
+@pytest.mark.parametrize("processes", [1, 2])
+def test_a_finegrasp_run_resumed_draws_the_dropout_masks_of_the_uninterrupted_run(processes, three_view_dataset,
+                                                                                 tmp_path):
+    """FineGrasp's attention modules use dropout, drawn from torch's global generator: the state keeps that
+    generator of every process, so a FineGrasp run stopped after step 1 and resumed ends equal, bit for bit,
+    to the run that never stopped (without it, steps 2-3 draw other masks and their losses differ)."""
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    cfg = TrainConfig(model="finegrasp", steps=3, batch_size=processes, num_points=1500, num_seeds=32, lr=1e-3,
+                      graspness="instance")
+    whole = tmp_path / "whole" / "finegrasp.safetensors"
+    train(three_view_dataset, whole, cfg, processes=processes)
+    pieces = tmp_path / "pieces" / "finegrasp.safetensors"
+    train(three_view_dataset, pieces, cfg, max_steps=1, processes=processes)
+    train(three_view_dataset, pieces, cfg, resume=True, processes=processes)
+    assert len(_loss_rows(whole)) == 3 and _loss_rows(pieces) == _loss_rows(whole)
+    assert pieces.read_bytes() == whole.read_bytes()
+
+
 def test_save_every_must_be_a_positive_step_count(tiny_dataset, tmp_path):
     from grasp_bench.simgraspnet.train import TrainConfig, train
 

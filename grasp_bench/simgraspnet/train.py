@@ -615,6 +615,13 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
         gen.set_state(state["torch_rng"][rank] if world > 1 else state["torch_rng"])
         if world > 1:
             sample_rng.bit_generator.state = state["sample_rngs"][rank]
+        # torch's global generator drives dropout (FineGrasp's attention modules); without its state a resumed
+        # FineGrasp run draws other dropout masks than the run that never stopped.
+        if state.get("global_torch_rng") is not None:
+            torch.set_rng_state(state["global_torch_rng"][rank] if world > 1 else state["global_torch_rng"])
+        else:
+            log.warning("%s predates the saved dropout generator: a model with dropout (FineGrasp) resumes "
+                        "with other dropout masks than an uninterrupted run would draw", state_file)
     # Where an unfinished epoch stands: its view order and the next batch. None: the next epoch draws its own.
     position = None
     if state is not None and state.get("order") is not None:
@@ -701,17 +708,18 @@ def _save_training_state(model, opt, sched, rng, sample_rng, gen, world: int, di
     a kill mid-write leaves the previous file, never a torn one."""
     from grasp_bench.policies.neural.checkpoint import save_checkpoint
 
-    torch_states, sample_states = gen.get_state(), None
+    torch_states, sample_states, global_states = gen.get_state(), None, torch.get_rng_state()
     if world > 1:
         gathered: list = [None] * world
-        dist.all_gather_object(gathered, (gen.get_state(), sample_rng.bit_generator.state))
+        dist.all_gather_object(gathered, (gen.get_state(), sample_rng.bit_generator.state, torch.get_rng_state()))
         torch_states = [g[0] for g in gathered]
         sample_states = [g[1] for g in gathered]
+        global_states = [g[2] for g in gathered]
     if rank != 0:
         return
     state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
              "epoch": epoch, "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": torch_states,
-             "sample_rngs": sample_states, "processes": world, "config": asdict(cfg),
+             "sample_rngs": sample_states, "global_torch_rng": global_states, "processes": world, "config": asdict(cfg),
              "order": None if order is None else torch.from_numpy(np.asarray(order, dtype=np.int64)),
              "batch": next_batch}
     state_file = _state_path(out)
