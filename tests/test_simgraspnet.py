@@ -267,6 +267,25 @@ def test_a_finegrasp_run_resumed_draws_the_dropout_masks_of_the_uninterrupted_ru
     assert pieces.read_bytes() == whole.read_bytes()
 
 
+def test_a_state_without_the_dropout_generator_resumes_with_a_warning(three_view_dataset, tmp_path, caplog):
+    """A state saved before the global generator was kept still resumes, and says that dropout masks will
+    differ from an uninterrupted run's."""
+    import grasp_bench.simgraspnet.train as train_module
+    from grasp_bench.simgraspnet.train import TrainConfig, train
+
+    cfg = TrainConfig(model="gsnet", steps=2, batch_size=1, num_points=1500, num_seeds=32, lr=1e-3)
+    ckpt = tmp_path / "gsnet.safetensors"
+    train(three_view_dataset, ckpt, cfg, max_steps=1)
+    state_file = train_module._state_path(ckpt)
+    state = torch.load(state_file, weights_only=True)
+    del state["global_torch_rng"]
+    torch.save(state, state_file)
+    with caplog.at_level("WARNING", logger=train_module.__name__):
+        summary = train(three_view_dataset, ckpt, cfg, resume=True)
+    assert summary["total_steps"] == 2
+    assert "predates the saved dropout generator" in caplog.text
+
+
 def test_save_every_must_be_a_positive_step_count(tiny_dataset, tmp_path):
     from grasp_bench.simgraspnet.train import TrainConfig, train
 

@@ -11,7 +11,8 @@ A shipped checkpoint carries ``score_val6000.json`` (named for VAL's first seed)
 :data:`~grasp_bench.simgraspnet.score.COLLAPSE_THRESHOLDS` there. The thresholds were set from label
 replay at full label density (512 points per object), as VAL is made; the small pile that CI regenerates
 (64 points per object, two views) judges only the per-view ones (``score.PER_VIEW_THRESHOLDS``): a rank
-correlation over two views flips sign from one view set to the next (docs/neural_collapse.md, "The Spearman gate, judged on VAL").
+correlation over two views flips sign from one view set to the next (docs/neural_collapse.md, "The
+Spearman gate, judged on VAL").
 """
 
 from __future__ import annotations

@@ -615,12 +615,12 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
         gen.set_state(state["torch_rng"][rank] if world > 1 else state["torch_rng"])
         if world > 1:
             sample_rng.bit_generator.state = state["sample_rngs"][rank]
-        # torch's global generator drives dropout (FineGrasp's attention modules); without its state a resumed
-        # FineGrasp run draws other dropout masks than the run that never stopped.
+        # torch's global generator drives dropout (FineGrasp's and EconomicGrasp's attention modules); without
+        # its state a resumed run of either draws other dropout masks than the run that never stopped.
         if state.get("global_torch_rng") is not None:
             torch.set_rng_state(state["global_torch_rng"][rank] if world > 1 else state["global_torch_rng"])
         else:
-            log.warning("%s predates the saved dropout generator: a model with dropout (FineGrasp) resumes "
+            log.warning("%s predates the saved dropout generator: a model with dropout (FineGrasp, EconomicGrasp) resumes "
                         "with other dropout masks than an uninterrupted run would draw", state_file)
     # Where an unfinished epoch stands: its view order and the next batch. None: the next epoch draws its own.
     position = None
@@ -719,7 +719,8 @@ def _save_training_state(model, opt, sched, rng, sample_rng, gen, world: int, di
         return
     state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
              "epoch": epoch, "step": step, "numpy_rng": rng.bit_generator.state, "torch_rng": torch_states,
-             "sample_rngs": sample_states, "global_torch_rng": global_states, "processes": world, "config": asdict(cfg),
+             "sample_rngs": sample_states, "global_torch_rng": global_states, "processes": world,
+             "config": asdict(cfg),
              "order": None if order is None else torch.from_numpy(np.asarray(order, dtype=np.int64)),
              "batch": next_batch}
     state_file = _state_path(out)
