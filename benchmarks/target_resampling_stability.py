@@ -7,7 +7,9 @@ where it sat the pass before. For up to 256 object points of one draw (with a la
 the nearest point of the same object in a second draw of the same view, gives both the first point's best
 label view, and compares the ECO / FineGrasp targets the recipe trains on (``--lattice-masks``): whether
 the view holds a grasp, the angle class and the score class (``floor(score * 10 / 2)``). Agreement well
-below 1 is label noise no network can fit, a floor under the angle and score losses.
+below 1 is label noise no network can fit, a floor under the angle and score losses. It also counts, for
+the first draw, the angle bins tied at the best score (ECO's argmax takes the first of them, an arbitrary
+target when there are several) and the bins that hold any grasp.
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def stability(data: Path, n_views: int) -> dict:
     ds = SimGraspNetDataset(data)
     count = {"pairs": 0, "grasp_a": 0, "grasp_same": 0, "angle_pairs": 0, "angle_same": 0, "angle_within_1": 0,
              "score_same": 0}
-    dists = []
+    dists, tied, any_grasp = [], [], []
     views = np.linspace(0, len(ds) - 1, n_views).round().astype(int)
     for index in views:
         a = ds.sample(int(index), 15000, "instance", np.random.default_rng(1000 + int(index)))
@@ -68,11 +70,19 @@ def stability(data: Path, n_views: int) -> dict:
         count["angle_within_1"] += int((both & (step <= 1)).sum())
         count["score_same"] += int((ok & (cls(la["eco_score"]) == cls(lb["eco_score"]))).sum())
         dists += list(1000 * dist[ok])
+        best = np.where((la["mu"] > 0) & (la["width"] <= 0.1) & ~la["collision"], 1.1 - la["mu"], 0.0).max(axis=2)
+        top = best.max(axis=1)
+        held = ok & (top > 0)
+        tied += list((np.abs(best[held] - top[held, None]) < 1e-6).sum(axis=1))
+        any_grasp += list((best[held] > 0).sum(axis=1))
     share = lambda k, d: count[k] / count[d] if count[d] else float("nan")
     return {"data": str(data), "views": [int(v) for v in views], **count,
             "median_distance_mm": float(np.median(dists)) if dists else float("nan"),
             "grasp_agreement": share("grasp_same", "pairs"), "angle_agreement": share("angle_same", "angle_pairs"),
-            "angle_within_one_bin": share("angle_within_1", "angle_pairs"), "score_class_agreement": share("score_same", "pairs")}
+            "angle_within_one_bin": share("angle_within_1", "angle_pairs"), "score_class_agreement": share("score_same", "pairs"),
+            "angle_bins_tied_at_best_mean": float(np.mean(tied)) if tied else float("nan"),
+            "share_with_one_best_angle_bin": float(np.mean(np.asarray(tied) == 1)) if tied else float("nan"),
+            "angle_bins_with_a_grasp_mean": float(np.mean(any_grasp)) if any_grasp else float("nan")}
 
 
 def main() -> None:
