@@ -2,13 +2,13 @@
 
     python benchmarks/cylinder_neighbours.py DATA N_VIEWS [--seeds 256 1024] [--out FILE.json]
 
-The grasp heads group each seed's neighbours inside cylinders built over the seeds themselves (the first
-16 in furthest-point order, research/grasp_models.md §3 step 4), so the seed count sets how densely a
-grasp head sees the surface. The recipe trains with 256 seeds and the policies infer with 1024. Per seed
-count: the mean number of distinct neighbours (of 16) in FineGrasp's four cylinders (radius 0.07 m x
-0.25, 0.5, 0.75, 1.0), each seed's cylinder along its best label view (view 0 where it has none), and the
-share of a 1024-seed run's first-16 sets that come from the first 256 seeds (furthest-point sampling keeps
-its prefix, so those seeds are the 256-seed run's).
+The grasp heads group each seed's neighbours inside cylinders built over the seeds themselves (the first 16
+in furthest-point order, research/grasp_models.md §3 step 4), so the seed count sets how densely a grasp
+head sees the surface. The recipe trains with 256 seeds and the policies infer with 1024. Per seed count:
+the mean number of distinct neighbours (of 16, the seed itself included) in FineGrasp's four cylinders
+(radius 0.07 m x 0.25, 0.5, 0.75, 1.0), each seed's cylinder along its best label view (view 0 where it has
+none), and the share of a 1024-seed run's first-16 sets that come from the first 256 seeds (furthest-point
+sampling keeps its prefix, so those seeds are the 256-seed run's).
 """
 from __future__ import annotations
 
