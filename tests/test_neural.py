@@ -187,6 +187,15 @@ def test_furthest_point_sample_matches_reference_and_pads_with_index_0():
     assert sorted(set(few)) == [0, 1, 2, 3, 4] and few[5:] == [0, 0, 0]
 
 
+def test_furthest_point_sample_of_more_seeds_starts_with_the_fewer_seeds():
+    # Training takes 256 seeds and inference 1024; the grasp heads group over the seeds, and
+    # benchmarks/cylinder_neighbours.py reads the overlap of the two off this prefix property.
+    pts = torch.from_numpy(np.random.default_rng(2).normal(size=(3000, 3)).astype(np.float32))
+    few, many = furthest_point_sample(pts, 256), furthest_point_sample(pts, 1024)
+    assert many[:256].tolist() == few.tolist()
+    assert len(set(many.tolist())) == 1024
+
+
 def test_cylinder_query_takes_the_first_members_in_index_order():
     rng = np.random.default_rng(1)
     pts = (rng.uniform(-0.03, 0.03, size=(300, 3))).astype(np.float32)
