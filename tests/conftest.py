@@ -26,3 +26,18 @@ def delicate():
     from grasp_bench.scene.object_set import load_object_set
 
     return load_object_set("delicate")
+
+
+@pytest.fixture(scope="session")
+def antipodal_two_attempts(tmp_path_factory):
+    """Scene 0, seed 0 of the delicate suite with `antipodal`, two attempts, made on this machine: the
+    reference that replays, recordings and Gym loops must reproduce. Committed rows cannot serve: they are
+    bit-exact only on the CPU kernels they were recorded on (docs/seeds.md, "Same seed, other CPU")."""
+    from grasp_bench.config import BenchConfig, with_overrides
+    from grasp_bench.policies.registry import make_policy
+    from grasp_bench.protocol.runner import RunConfig, run_suite
+
+    out = tmp_path_factory.mktemp("antipodal-two-attempts")
+    bench = with_overrides(BenchConfig(), {"protocol.max_attempts": 2})
+    run_suite(make_policy("antipodal"), RunConfig(policy="antipodal", seeds=(0,), scenes=(0,), bench=bench), out)
+    return out

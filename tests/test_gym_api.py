@@ -25,7 +25,6 @@ from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, read_rows, run
 from grasp_bench.seeding import env_reset_seed
 from grasp_bench.sensors.mount import TripodMount
 
-RESULTS = Path(__file__).resolve().parents[1] / "results" / "delicate"
 
 
 def _space(**kwargs) -> GraspRows:
@@ -132,15 +131,30 @@ def _attempt_rows(rows: list[dict], scene: int, seed: int, keys) -> list[dict]:
     return [{k: r[k] for k in keys} for r in rows if r["kind"] == "attempt" and (r["scene"], r["seed"]) == (scene, seed)]
 
 
+GYM_BENCH = with_overrides(BenchConfig(), {"protocol.max_attempts": 3})
+"""The registered env's arm and sensor, three attempts an episode: enough to cross a removal."""
+
+
+@pytest.fixture(scope="module")
+def runner_rows(tmp_path_factory) -> dict[str, list[dict]]:
+    """The runner's rows on this machine, per policy: `random` scene 0 seed 0, `antipodal` seeds 0 and 1.
+    (Committed rows are bit-exact only on the CPU kernels they were recorded on: docs/seeds.md.)"""
+    rows = {}
+    for name, seeds in (("random", (0,)), ("antipodal", (0, 1))):
+        out = tmp_path_factory.mktemp(f"runner-{name}")
+        run_suite(make_policy(name), RunConfig(policy=name, seeds=seeds, scenes=(0,), bench=GYM_BENCH), out)
+        rows[name] = read_rows(out / EPISODES_FILE)
+    return rows
+
+
 @pytest.mark.parametrize("policy_name", ["random", "antipodal"])  # one stochastic, one deterministic
-def test_a_plain_gym_loop_reproduces_the_committed_rows(policy_name):
-    env = gym.make("ClutterClear-Delicate-v0")
+def test_a_plain_gym_loop_reproduces_the_runners_rows(policy_name, runner_rows):
+    env = gym.make("ClutterClear-Delicate-v0", config=GYM_BENCH.to_dict())
     steps = _gym_loop_rows(env, GymPolicy(make_policy(policy_name)), scene=0, seed=0)
     env.close()
-    committed = read_rows(RESULTS / policy_name / EPISODES_FILE)
-    # The rows gained replay fields (issue 16: grasp, proposals, phase, physics); the old ones must not change.
-    keys = [k for k in steps[0] if k in next(r for r in committed if r["kind"] == "attempt")]
-    assert steps and _attempt_rows(committed, 0, 0, keys) == [{k: s[k] for k in keys} for s in steps]
+    rows = runner_rows[policy_name]
+    keys = [k for k in steps[0] if k in next(r for r in rows if r["kind"] == "attempt")]
+    assert len(steps) >= 2 and _attempt_rows(rows, 0, 0, keys) == [{k: s[k] for k in keys} for s in steps]
 
 
 def test_record_episode_statistics_and_the_time_limit():
@@ -213,8 +227,8 @@ def test_a_sync_vector_env_with_policy_actions_reproduces_the_runner(tmp_path):
     _check_vector_env_reproduces(read_rows(tmp_path / EPISODES_FILE), "sync", bench, scene, seeds)
 
 
-def test_an_async_vector_env_reproduces_the_committed_rows():  # ~9 s on 2 cores: two arm episodes at once
-    _check_vector_env_reproduces(read_rows(RESULTS / "antipodal" / EPISODES_FILE), "async", BenchConfig(), 0, (0, 1))
+def test_an_async_vector_env_reproduces_the_runners_rows(runner_rows):  # two arm episodes at once
+    _check_vector_env_reproduces(runner_rows["antipodal"], "async", GYM_BENCH, 0, (0, 1))
 
 
 # -- API errors (issue 13 item 8) ------------------------------------------------------------------

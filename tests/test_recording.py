@@ -64,21 +64,22 @@ def _frames(path) -> list[np.ndarray]:
         reader.close()
 
 
-def test_recording_changes_no_row(recorded):
-    # the committed rows of the same attempts, made without recording (their fields predate the new ones)
-    committed = [r for r in read_rows(COMMITTED / EPISODES_FILE) if r["kind"] == "attempt" and r["scene"] == 0
-                 and r["seed"] == 0][:2]
+def test_recording_changes_no_row(recorded, antipodal_two_attempts):
+    # the same attempts run on this machine without recording (conftest), field for field
+    plain = [r for r in read_rows(antipodal_two_attempts / EPISODES_FILE) if r["kind"] == "attempt"]
     rows = [r for r in read_rows(recorded / EPISODES_FILE) if r["kind"] == "attempt"]
-    assert len(rows) == 2 and [{k: r[k] for k in c if k != "timing"} for r, c in zip(rows, committed)] == \
-        [{k: v for k, v in c.items() if k != "timing"} for c in committed]
+    assert len(rows) == len(plain) == 2
+    assert [{k: v for k, v in r.items() if k != "timing"} for r in rows] == \
+        [{k: v for k, v in r.items() if k != "timing"} for r in plain]
 
 
 def test_the_rrd_holds_each_attempt_and_the_motion_through_it(recorded):
     rows = [r for r in read_rows(recorded / EPISODES_FILE) if r["kind"] == "attempt"]
     rrd = _rrd(recorded / "rerun" / f"{EPISODE}.rrd")
-    texts = [t for r in rrd["/log/outcome"] for t in r["TextLog:text"]]
-    assert [t.split(":")[1].split()[0] for t in sorted(texts)] == [r["outcome"] for r in rows]
-    assert "failed phase lift" in sorted(texts)[0] and " N on " in sorted(texts)[0]  # forces at the close
+    texts = sorted(t for r in rrd["/log/outcome"] for t in r["TextLog:text"])
+    assert [t.split(":")[1].split()[0] for t in texts] == [r["outcome"] for r in rows]
+    for text, row in zip(texts, rows):  # each attempt's phase, and the forces at the close
+        assert f"failed phase {row['failed_phase']};" in text and " N on " in text
     # the policy's view: a depth image and an RGB per attempt, under a pinhole; the cloud in the world frame
     assert len(rrd["/world/camera/depth"]) == len(rrd["/world/camera/rgb"]) == len(rows)
     points = np.asarray(rrd["/world/points"][0]["Points3D:positions"])

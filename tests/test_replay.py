@@ -19,12 +19,9 @@ COMMITTED = Path(__file__).resolve().parents[1] / "results" / "delicate" / "anti
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory):
-    """Scene 0, seed 0 of antipodal with two attempts (a slip, then a success)."""
-    out = tmp_path_factory.mktemp("replay-run")
-    bench = with_overrides(BenchConfig(), {"protocol.max_attempts": 2})
-    run_suite(make_policy("antipodal"), RunConfig(policy="antipodal", seeds=(0,), scenes=(0,), bench=bench), out)
-    return out
+def small_run(antipodal_two_attempts):
+    """Scene 0, seed 0 of antipodal with two attempts, run on this machine (conftest)."""
+    return antipodal_two_attempts
 
 
 def _attempts(folder):
@@ -46,9 +43,9 @@ def test_proposals_round_trip_exactly_and_rebuild_the_examined_top():
 
 
 def test_rows_carry_the_executed_grasp_the_phase_and_the_physics(small_run):
-    slip, success = _attempts(small_run)
-    assert (slip["outcome"], slip["failed_phase"], success["failed_phase"]) == ("slipped_during_lift", "lift", None)
-    for row in (slip, success):
+    rows = _attempts(small_run)
+    assert len(rows) == 2 and "success" in {r["outcome"] for r in rows}  # antipodal lifts one of its first two
+    for row in rows:
         grasp = row["grasp"]
         assert grasp["rank"] == row["grasp_rank"] and grasp["width_m"] == row["grasp_width_m"]
         T = np.asarray(grasp["T_world_grasp"])
@@ -56,10 +53,14 @@ def test_rows_carry_the_executed_grasp_the_phase_and_the_physics(small_run):
         assert row["proposals"]["count"] == 24 and row["proposals"]["index"][0] == row["grasp_rank"]
         close = row["physics"]["contacts_at_close"]
         assert close["left"]["points"] > 0 and close["right"]["force_n"] > 0  # something between the pads
-    # the slip: the object between the pads did not rise; the success: it rose past the threshold
-    assert slip["physics"]["rise_after_lift_m"][str(slip["object_index"])] < 0.06
-    assert success["physics"]["rise_after_hold_m"][str(success["object_index"])] > 0.06
-    assert set(PHASES) >= {r["failed_phase"] for r in (slip,)}
+        rise = row["physics"]
+        if row["outcome"] == "success":  # it rose past the threshold and stayed up through the hold
+            assert row["failed_phase"] is None
+            assert rise["rise_after_hold_m"][str(row["object_index"])] > 0.06
+        else:  # a failure names its phase; one in the lift means the object between the pads stayed low
+            assert row["failed_phase"] in PHASES
+            if row["failed_phase"] == "lift" and row["object_index"] is not None:
+                assert rise["rise_after_lift_m"][str(row["object_index"])] < 0.06
 
 
 def test_replay_from_the_rows_grasps_reproduces_every_field(small_run):
@@ -88,7 +89,8 @@ def test_a_replay_that_differs_says_which_fields(small_run, tmp_path):
     for name in ("run.json", "summary.json"):
         (copy / name).write_text((small_run / name).read_text())
     rows = read_rows(small_run / EPISODES_FILE)
-    rows[0]["outcome"] = "success"  # a tampered row
+    first = next(r for r in rows if r["kind"] == "attempt")
+    first["outcome"] = "empty_close" if first["outcome"] == "success" else "success"  # a tampered row
     (copy / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in rows))
     result = replay_episode(copy, 0, 0, attempt=0)
     assert not result.reproduced and any(d.startswith("outcome:") for d in result.attempts[0].differences)
@@ -96,8 +98,38 @@ def test_a_replay_that_differs_says_which_fields(small_run, tmp_path):
 
 def test_old_rows_without_grasps_replay_through_the_policy(capsys):
     # results/delicate/antipodal predates the rows' grasps: its run config (summary.json format /1)
-    # rebuilds the policy, which proposes the same grasps again.
+    # rebuilds the policy, which proposes the same grasps again. Its physics is bit-exact only on the CPU
+    # kernels it was recorded on (not recorded then), so the check here is the policy's side of the row.
     assert load_run_config(COMMITTED).policy == "antipodal"
-    assert main(["replay", str(COMMITTED), "--scene", "0", "--seed", "0", "--attempt", "0"]) == 0
+    result = replay_episode(COMMITTED, 0, 0, attempt=0)
+    assert result.source == "policy" and result.recorded_kernels is None and result.same_kernels is None
+    proposed = {"n_proposed", "grasp_rank", "grasp_width_m"}
+    assert proposed <= set(result.attempts[0].recorded)
+    assert not [d for d in result.attempts[0].differences if d.split(":")[0] in proposed]
+    code = main(["replay", str(COMMITTED), "--scene", "0", "--seed", "0", "--attempt", "0"])
     out = capsys.readouterr().out
-    assert "from the policy" in out and "attempt 0: recorded slipped_during_lift, replayed slipped_during_lift" in out
+    assert "from the policy" in out and "attempt 0: recorded slipped_during_lift, replayed " in out
+    assert code == (0 if result.reproduced else 1)
+    assert result.reproduced or "does not record its CPU kernels" in out  # a difference is explained
+
+
+def test_a_replay_names_the_cpu_kernels_of_the_recording_and_of_this_machine(small_run, tmp_path, capsys):
+    from grasp_bench.protocol.provenance import cpu_kernels
+
+    summary = json.loads((small_run / "summary.json").read_text())
+    assert summary["versions"]["cpu_kernels"] == cpu_kernels() and cpu_kernels()["torch"]
+    result = replay_episode(small_run, 0, 0, attempt=0)
+    assert result.same_kernels is True and result.reproduced
+    # the same rows said to come from other kernels, and tampered: the difference is put down to the machine
+    copy = tmp_path / "run"
+    copy.mkdir()
+    (copy / "run.json").write_text((small_run / "run.json").read_text())
+    summary["versions"]["cpu_kernels"] = {**cpu_kernels(), "torch": "SOME_OTHER_ISA"}
+    (copy / "summary.json").write_text(json.dumps(summary))
+    rows = read_rows(small_run / EPISODES_FILE)
+    first = next(r for r in rows if r["kind"] == "attempt")
+    first["detail"] = "tampered"
+    (copy / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert main(["replay", str(copy), "--scene", "0", "--seed", "0", "--attempt", "0"]) == 1
+    out = capsys.readouterr().out
+    assert "SOME_OTHER_ISA" in out and "need not be a defect" in out

@@ -570,35 +570,41 @@ def test_offline_score_of_a_model_that_calls_everything_a_graspable_object(tiny_
     assert json.loads(capsys.readouterr().out)["score_std"] == 0.0
 
 
-def test_economic_heads_are_never_taught_the_no_grasp_classes(tiny_dataset, tmp_path):
-    """Angle class 12 and depth class 4 mean "no grasp" and are never targets (ECO): after a few steps their
-    probability at the seeds falls. Training on them (an earlier bug) made it rise towards 1, and every
-    grasp decoded to a 5 cm depth that the executor could not reach."""
-    from grasp_bench.policies.neural.backbone import voxelize
-    from grasp_bench.policies.neural.checkpoint import load_model
+def test_economic_heads_are_never_taught_the_no_grasp_classes(tiny_dataset, monkeypatch):
+    """Angle class 12 and depth class 4 mean "no grasp" and are never targets (ECO). Training on them (an
+    earlier bug) pushed their probability towards 1, and every grasp decoded to a 5 cm depth the executor
+    could not reach. Checked on the gradient of one view's loss, which a few optimiser steps on a tiny set
+    only show through noise that differs from CPU to CPU: cross-entropy's gradient at a logit is
+    (p_k - [k is the target]) / n, so a class never targeted gets no negative entry, and the real classes do."""
     from grasp_bench.policies.neural.models import build_model
-    from grasp_bench.simgraspnet.train import SimGraspNetDataset, TrainConfig, train
+    from grasp_bench.policies.neural.backbone import torch_threads
+    from grasp_bench.simgraspnet.train import SimGraspNetDataset, TrainConfig, _spconv_cpu_backward, training_loss
 
-    cfg = TrainConfig(model="economicgrasp", steps=12, batch_size=1, num_points=1500, num_seeds=64, lr=1e-3)
-    train(tiny_dataset, tmp_path / "eco.tar", cfg)
-    torch.manual_seed(cfg.seed)  # train() builds its initial weights right after this seed
-    before, after = build_model("economicgrasp"), load_model(tmp_path / "eco.tar")
-    for model in (before, after):  # every point a seed candidate (only the graspable head changes)
-        with torch.no_grad():
-            model.graspable.conv_graspable.weight.mul_(1e-3)
-            model.graspable.conv_graspable.bias.copy_(torch.tensor([0.0, 1.0, 1.0]))
+    cfg = TrainConfig(model="economicgrasp", batch_size=1, num_points=1500, num_seeds=1024, view_sampling="label",
+                      device="cpu")  # 48 label points an object: 1024 seeds and label views put a few on grasps
+    torch.manual_seed(cfg.seed)
+    model = build_model("economicgrasp").train()
+    heads: dict = {}
+    grasp_features = model._grasp_features
+
+    def keeping_the_heads(*args):
+        head = grasp_features(*args)
+        for name in ("angle", "depth"):
+            head[name].retain_grad()
+        heads.update(head)
+        return head
+
+    monkeypatch.setattr(model, "_grasp_features", keeping_the_heads)
     sample = SimGraspNetDataset(tiny_dataset).sample(0, 1500, "scene", np.random.default_rng(0))
-    vox = voxelize(sample["points"])
-
-    def none_probability(model):
-        with torch.inference_mode():
-            pred = model.eval()(torch.from_numpy(sample["points"]), torch.ones(len(vox.indices), 3), vox)
-        assert pred is not None
-        return (float(torch.softmax(pred.head["angle"], dim=0)[12].mean()),
-                float(torch.softmax(pred.head["depth"], dim=0)[4].mean()))
-
-    (angle0, depth0), (angle1, depth1) = none_probability(before), none_probability(after)
-    assert angle1 < angle0 and depth1 < depth0
+    with _spconv_cpu_backward(), torch_threads(1):  # as training runs it (spconv's CPU backward)
+        total, parts = training_loss(model, sample, cfg, torch.Generator().manual_seed(0))
+        total.backward()
+    assert parts["angle"] > 0 and parts["depth"] > 0  # some seeds were taught an angle and a depth
+    for name, none_class in (("angle", 12), ("depth", 4)):
+        grad = heads[name].grad  # classes x seeds
+        assert grad.shape[0] == none_class + 1
+        assert (grad[:none_class] < 0).any(), name  # the targets' logits are pushed up
+        assert (grad[none_class] >= 0).all() and (grad[none_class] > 0).any(), name  # "none" only ever down
 
 
 def test_view_matching_expresses_label_angles_in_the_template_frame():

@@ -43,6 +43,20 @@ def _facts(row: dict) -> str:
     return "; ".join(parts)
 
 
+def _kernels_note(result) -> str:
+    """Why a replay may differ: the CPU kernels the run was recorded on against this machine's."""
+    here = result.kernels_here
+    if result.same_kernels is None:
+        return (f"note: this run does not record its CPU kernels (runs before versions.cpu_kernels); this machine's "
+                f"are {here}. A bit-for-bit replay holds on the recording's kernels only: on others (AVX-512 vs "
+                f"AVX2) the IK's last bits differ and a marginal grasp can end otherwise (docs/seeds.md)")
+    if not result.same_kernels:
+        return (f"note: recorded on CPU kernels {result.recorded_kernels}, replayed on {here}: a bit-for-bit replay "
+                f"holds on the recording's kernels only, so a difference here need not be a defect (docs/seeds.md)")
+    return (f"note: recorded and replayed on the same CPU kernels {here}: this difference is not explained by the "
+            f"machine; check the software versions in summary.json against this install")
+
+
 def cmd_replay(args) -> int:
     """Run ``grasp-bench replay``; prints each attempt, recorded against replayed."""
     from grasp_bench.protocol.replay import replay_episode
@@ -59,6 +73,8 @@ def cmd_replay(args) -> int:
         print(f"  attempt {a.attempt}: recorded {a.recorded['outcome']}, replayed {replayed} ({verdict})")
         if a.replayed is not None and a.replayed["outcome"] != "success":
             print(f"    {_facts(a.replayed)}")
+    if not result.reproduced:
+        print(_kernels_note(result))
     for member in (recorder.members if recorder is not None else []):
         for path in member.paths:
             print(f"recording: {path}")

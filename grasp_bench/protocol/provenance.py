@@ -64,6 +64,28 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+@functools.lru_cache(maxsize=1)
+def cpu_kernels() -> dict:
+    """The SIMD kernel sets this machine's numerical libraries dispatch to, e.g. ``{"torch": "AVX2",
+    "numpy": ["X86_V3"]}``. Results are bit-reproducible only where these match: an FR3 IK solve in torch
+    rounds its last bits differently under AVX-512 and AVX2 kernels, and a grasp at the edge of a slip can
+    then end otherwise (docs/seeds.md, "Same seed, other CPU")."""
+    kernels: dict = {}
+    try:
+        import torch
+
+        kernels["torch"] = torch.backends.cpu.get_cpu_capability()
+    except ImportError:
+        kernels["torch"] = None
+    try:
+        from numpy._core import _multiarray_umath as umath
+
+        kernels["numpy"] = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
+    except (ImportError, AttributeError):  # numpy's private layout moved: record nothing rather than guess
+        kernels["numpy"] = None
+    return kernels
+
+
 def versions() -> dict:
     return {
         "grasp_bench": package_version("grasp-bench"),
@@ -74,4 +96,5 @@ def versions() -> dict:
         "open3d": package_version("open3d"),
         "git_commit": git_commit(),
         "build": build_id(),
+        "cpu_kernels": cpu_kernels(),
     }

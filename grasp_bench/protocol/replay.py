@@ -7,6 +7,10 @@ block (``recording/attempt_record.py``; no policy, weights or GPU needed), or fr
 rebuilt from run.json / summary.json and reseeded as the runner seeds it (rows written before the
 block existed, or ``rerun_policy=True``). Each replayed row is compared with the recorded one, field by
 field (timings and tracebacks aside): the replay reproduces the episode when none differs.
+
+Bit for bit holds on the CPU kernels the run was recorded on (``versions.cpu_kernels``): torch's IK
+rounds its last bits otherwise under AVX-512 than under AVX2, and a grasp at the edge of a slip can
+then end otherwise. The replay reports both kernel sets so that a difference can be read for what it is.
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ import numpy as np
 from grasp_bench.config import BenchConfig, recorded_settings, with_overrides
 from grasp_bench.errors import ConfigError, ResultsError
 from grasp_bench.grasp import GRASP_ARRAY_LEN, GraspSet
+from grasp_bench.protocol.provenance import cpu_kernels
 from grasp_bench.protocol.runner import EPISODES_FILE, RUN_JSON, SUMMARY_JSON, RunConfig, make_env, read_rows, run_episode
 
-__all__ = ["AttemptReplay", "EpisodeReplay", "RecordedPolicy", "load_run_config", "recorded_action", "replay_episode"]
+__all__ = ["AttemptReplay", "EpisodeReplay", "RecordedPolicy", "load_run_config", "recorded_action", "recorded_cpu_kernels",
+           "replay_episode"]
 
 IGNORED_KEYS = frozenset({"timing", "traceback"})
 """Row fields a replay does not reproduce: wall-clock timings and a policy's own traceback text."""
@@ -58,6 +64,18 @@ class EpisodeReplay:
     source: str
     """"recorded grasps" (the rows' proposals) or "policy" (the run's policy, rebuilt)."""
     attempts: list[AttemptReplay]
+    recorded_kernels: dict | None = None
+    """The CPU kernels the run recorded (``versions.cpu_kernels``; None: the run predates the field)."""
+    kernels_here: dict | None = None
+    """This machine's (``provenance.cpu_kernels``)."""
+
+    @property
+    def same_kernels(self) -> bool | None:
+        """Whether the run was recorded on the CPU kernels this replay ran on (None: not recorded). Only
+        then is a bit-for-bit replay promised; on other kernels a marginal contact can end otherwise."""
+        if self.recorded_kernels is None or self.kernels_here is None:
+            return None
+        return self.recorded_kernels == self.kernels_here
 
     @property
     def reproduced(self) -> bool:
@@ -84,6 +102,20 @@ def load_run_config(run_dir: Path) -> RunConfig:
                              checkpoint=config.get("checkpoint"), bench=bench, grounding=config.get("grounding"))
     raise ConfigError(f"{run_dir} holds neither {RUN_JSON} nor {SUMMARY_JSON}; pass a folder written by "
                       f"`grasp-bench evaluate`")
+
+
+def recorded_cpu_kernels(run_dir: Path) -> dict | None:
+    """The ``versions.cpu_kernels`` a run's summary.json (or run.json) recorded; None where neither has it."""
+    for name in (SUMMARY_JSON, RUN_JSON):
+        path = Path(run_dir) / name
+        if path.is_file():
+            try:
+                kernels = (json.loads(path.read_text(encoding="utf-8")).get("versions") or {}).get("cpu_kernels")
+            except (json.JSONDecodeError, AttributeError):
+                continue
+            if kernels is not None:
+                return kernels
+    return None
 
 
 def recorded_action(row: dict):
@@ -193,4 +225,5 @@ def replay_episode(run_dir: Path, scene: int, seed: int, attempt: int | None = N
             recorder.end_episode()  # a replay stopped at --attempt never reaches the episode's end
         env.close()
     pairs = [AttemptReplay(r, replayed[i] if i < len(replayed) else None) for i, r in enumerate(recorded)]
-    return EpisodeReplay(run=run_dir, scene=scene, seed=seed, source=source, attempts=pairs)
+    return EpisodeReplay(run=run_dir, scene=scene, seed=seed, source=source, attempts=pairs,
+                         recorded_kernels=recorded_cpu_kernels(run_dir), kernels_here=cpu_kernels())
