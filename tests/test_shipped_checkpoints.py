@@ -77,7 +77,9 @@ def test_shipped_checkpoint_clears_every_threshold_on_val(path):
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.parent.name)
 def test_committed_val_score_reproduces(path, tmp_path_factory):
     """The committed VAL score is what the file gives today: VAL is remade (or read from $GRASP_BENCH_VAL, a
-    folder `shipping.VAL_COMMAND` made) and the checkpoint rescored; every figure must be equal."""
+    folder `shipping.VAL_COMMAND` made) and the checkpoint rescored. On the CPU kernels the score was made
+    on, every figure must be equal; on others (or where the file predates ``cpu_kernels``) the data and the
+    network's last bits differ (docs/seeds.md), and the rescore must still let the file ship."""
     import json
     import os
     import subprocess
@@ -99,7 +101,12 @@ def test_committed_val_score_reproduces(path, tmp_path_factory):
     fresh = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
     for key in ("checkpoint", "data"):  # paths, which differ between machines
         del fresh[key], committed[key]
-    assert fresh == committed
+    if committed.get("cpu_kernels") == fresh["cpu_kernels"]:
+        assert fresh == committed
+    else:
+        from grasp_bench.simgraspnet.shipping import val_score_failures
+
+        assert val_score_failures(fresh, path) == [], (committed.get("cpu_kernels"), fresh["cpu_kernels"])
 
 
 def test_collapse_check_catches_a_constant_grasp_head():

@@ -186,7 +186,7 @@ def _loss_rows(ckpt) -> list[dict]:
 def test_a_run_stopped_inside_epochs_and_resumed_equals_one_that_never_stopped(three_view_dataset, tmp_path):
     """Stopped after step 2 (inside epoch 1) and after step 4 (inside epoch 2), then resumed to the end:
     the same loss rows and the same weights, bit for bit, as the uninterrupted run (the state keeps the
-    epoch's view order and position, not only the step)."""
+    epoch's view order and position, not only the step), the first time from the state file alone."""
     from grasp_bench.simgraspnet.train import TrainConfig, train
 
     cfg = TrainConfig(model="gsnet", steps=7, batch_size=1, num_points=1500, num_seeds=32, lr=1e-3)
@@ -195,6 +195,7 @@ def test_a_run_stopped_inside_epochs_and_resumed_equals_one_that_never_stopped(t
     pieces = tmp_path / "pieces" / "gsnet.safetensors"
     first = train(three_view_dataset, pieces, cfg, max_steps=2)
     assert first["stopped_early"] and first["total_steps"] == 2
+    pieces.unlink()  # the state alone resumes (it holds the weights): what a fresh machine gets from git
     train(three_view_dataset, pieces, cfg, resume=True, max_steps=2)
     train(three_view_dataset, pieces, cfg, resume=True)
     assert len(_loss_rows(whole)) == 7 and _loss_rows(pieces) == _loss_rows(whole)

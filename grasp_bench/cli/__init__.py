@@ -280,7 +280,7 @@ def cmd_checkpoint_half(args) -> int:
 def cmd_checkpoint_score(args) -> int:
     from grasp_bench.policies.neural.checkpoint import load_model
     from grasp_bench.simgraspnet.score import collapse_failures, score_checkpoint
-    from grasp_bench.protocol.provenance import file_sha256
+    from grasp_bench.protocol.provenance import cpu_kernels, file_sha256
     from grasp_bench.simgraspnet.shipping import dataset_identity
 
     model = load_model(Path(args.path))
@@ -291,6 +291,8 @@ def cmd_checkpoint_score(args) -> int:
     print(json.dumps({"checkpoint": args.path, "checkpoint_sha256": file_sha256(Path(args.path)), "family": model.family,
                       "data": args.data, "data_identity": identity, "num_points": points,
                       "graspness": args.graspness, "lattice_masks": args.lattice_masks, "ranking": args.ranking,
+                      # the figures are exact on these kernels only (docs/seeds.md, "Same seed, other CPU")
+                      "cpu_kernels": cpu_kernels(),
                       **score.to_dict(),
                       # what tests/test_shipped_checkpoints.py would refuse (empty: these heads may ship)
                       "collapse_failures": collapse_failures(score)}, indent=2))

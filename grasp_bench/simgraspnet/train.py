@@ -582,8 +582,9 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
     start_epoch, step = 0, 0
     if resume:
         state_file = _state_path(out)
-        if not (out.exists() and state_file.exists()):
-            raise ConfigError(f"--resume needs {out} and {state_file}; train without --resume first")
+        if not state_file.exists():
+            raise ConfigError(f"--resume needs {state_file} (written beside --out every save); train without "
+                              f"--resume first")
         state = torch.load(state_file, weights_only=True)
         if int(state.get("processes", 1)) != world:
             raise ConfigError(f"{state_file} was written by a run on {state.get('processes', 1)} process(es); "
@@ -592,6 +593,8 @@ def _train_rank(rank: int, world: int, dist, data, out, config: TrainConfig, res
             model = build_model(cfg.model)
             model.load_state_dict(state["model"], strict=True)
         else:  # a state from before the weights were kept in it: they are the checkpoint's
+            if not out.exists():
+                raise ConfigError(f"{state_file} predates the weights kept in the state: --resume needs {out} too")
             model = load_model(out, family=cfg.model)
     else:
         model, state = build_model(cfg.model), None
