@@ -337,6 +337,8 @@ SLEEPER = """
     class Plugged:
         name = "plugged"
         requires_privileged = False
+        def __init__(self):
+            time.sleep(float(os.environ.get("PLUGGED_BUILD_SLEEP", "0")))  # a build slower than a plan limit
         def reset(self, seed):
             pass
         def plan(self, observation):
@@ -367,6 +369,8 @@ def test_ctrl_c_stops_the_run_and_keeps_its_rows(tmp_path, monkeypatch, capsys):
 def test_a_plan_past_the_time_limit_is_a_policy_timeout_and_the_run_goes_on(tmp_path, monkeypatch, capsys):
     _installed_policy(tmp_path, monkeypatch, SLEEPER)
     monkeypatch.setenv("PLUGGED_SLEEP", "60")
+    # the build (at start and after each timeout) outlasts the plan limit: only plan() is held to it
+    monkeypatch.setenv("PLUGGED_BUILD_SLEEP", "1.5")
     assert _evaluate_plugged(tmp_path / "run", "--plan-timeout", "1") == 0
     rows = read_rows(tmp_path / "run" / EPISODES_FILE)
     attempts = [r for r in rows if r["kind"] == "attempt"]

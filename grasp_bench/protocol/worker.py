@@ -195,11 +195,22 @@ class ProcessWorker:
         self._stop()
 
 
+POLICY_BUILD_TIMEOUT_MIN_S = 120.0
+"""The least time a policy's build (in its worker, at start and after each restart) gets, whatever
+``--plan-timeout`` says: a fresh worker imports torch and loads weights before its first plan, which on a
+loaded 2-core machine took over the 1 s a plan limit may be, and refused a policy that never planned."""
+
+
 class PolicyWorker(ProcessWorker):
     """The policy behind a process boundary; quacks like a policy (``reset``, ``plan``,
     ``requires_privileged``) with ``--plan-timeout`` on every call."""
 
     role = WorkerRole("policy", "--plan-timeout", PolicyTimeout, PolicyFault)
+
+    def __init__(self, factory, timeout_s: float, name: str | None = None):
+        """``timeout_s``: the limit of each call (s); the build gets at least ``POLICY_BUILD_TIMEOUT_MIN_S``."""
+        super().__init__(factory, timeout_s, name=name,
+                         build_timeout_s=max(float(timeout_s), POLICY_BUILD_TIMEOUT_MIN_S))
 
     def plan(self, observation):
         """The policy's ``plan(observation)``, within the time limit."""
