@@ -31,7 +31,7 @@ def delicate():
 @pytest.fixture(scope="session")
 def antipodal_two_attempts(tmp_path_factory):
     """Scene 0, seed 0 of the delicate suite with `antipodal`, two attempts, made on this machine: the
-    reference that replays, recordings and Gym loops must reproduce. Committed rows cannot serve: they are
+    reference that the replay and recording tests must reproduce. Committed rows cannot serve: they are
     bit-exact only on the CPU kernels they were recorded on (docs/seeds.md, "Same seed, other CPU")."""
     from grasp_bench.config import BenchConfig, with_overrides
     from grasp_bench.policies.registry import make_policy

@@ -3,7 +3,6 @@ seeds that reproduce ``grasp-bench evaluate``, Gymnasium's wrappers and vector e
 
 import json
 import pickle
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -24,7 +23,6 @@ from grasp_bench.policies.registry import make_policy
 from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, read_rows, run_suite
 from grasp_bench.seeding import env_reset_seed
 from grasp_bench.sensors.mount import TripodMount
-
 
 
 def _space(**kwargs) -> GraspRows:

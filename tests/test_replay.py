@@ -7,25 +7,29 @@ import numpy as np
 import pytest
 
 from grasp_bench.cli import main
-from grasp_bench.config import BenchConfig, with_overrides
 from grasp_bench.errors import ConfigError, ResultsError
 from grasp_bench.grasp import GraspSet
-from grasp_bench.policies.registry import make_policy
 from grasp_bench.protocol.replay import load_run_config, recorded_action, replay_episode
-from grasp_bench.protocol.runner import EPISODES_FILE, RunConfig, read_rows, run_suite
+from grasp_bench.protocol.runner import EPISODES_FILE, read_rows
 from grasp_bench.recording.attempt_record import PHASES, decode_proposals, encode_proposals, top_ranked
 
 COMMITTED = Path(__file__).resolve().parents[1] / "results" / "delicate" / "antipodal"
 
 
-@pytest.fixture(scope="module")
-def small_run(antipodal_two_attempts):
-    """Scene 0, seed 0 of antipodal with two attempts, run on this machine (conftest)."""
-    return antipodal_two_attempts
-
-
 def _attempts(folder):
     return [r for r in read_rows(folder / EPISODES_FILE) if r["kind"] == "attempt"]
+
+
+def _tampered_copy(run: Path, out: Path, field: str, value, summary: dict | None = None) -> Path:
+    """``run`` copied to ``out`` with ``field`` of its first attempt row set to ``value`` (and summary.json
+    replaced by ``summary`` when given)."""
+    out.mkdir()
+    (out / "run.json").write_text((run / "run.json").read_text())
+    (out / "summary.json").write_text(json.dumps(summary) if summary is not None else (run / "summary.json").read_text())
+    rows = read_rows(run / EPISODES_FILE)
+    next(r for r in rows if r["kind"] == "attempt")[field] = value
+    (out / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return out
 
 
 def test_proposals_round_trip_exactly_and_rebuild_the_examined_top():
@@ -42,8 +46,8 @@ def test_proposals_round_trip_exactly_and_rebuild_the_examined_top():
         decode_proposals({**block, "rows_f64_b64": "not base64!"})
 
 
-def test_rows_carry_the_executed_grasp_the_phase_and_the_physics(small_run):
-    rows = _attempts(small_run)
+def test_rows_carry_the_executed_grasp_the_phase_and_the_physics(antipodal_two_attempts):
+    rows = _attempts(antipodal_two_attempts)
     assert len(rows) == 2 and "success" in {r["outcome"] for r in rows}  # antipodal lifts one of its first two
     for row in rows:
         grasp = row["grasp"]
@@ -53,18 +57,18 @@ def test_rows_carry_the_executed_grasp_the_phase_and_the_physics(small_run):
         assert row["proposals"]["count"] == 24 and row["proposals"]["index"][0] == row["grasp_rank"]
         close = row["physics"]["contacts_at_close"]
         assert close["left"]["points"] > 0 and close["right"]["force_n"] > 0  # something between the pads
-        rise = row["physics"]
+        physics = row["physics"]
         if row["outcome"] == "success":  # it rose past the threshold and stayed up through the hold
             assert row["failed_phase"] is None
-            assert rise["rise_after_hold_m"][str(row["object_index"])] > 0.06
+            assert physics["rise_after_hold_m"][str(row["object_index"])] > 0.06
         else:  # a failure names its phase; one in the lift means the object between the pads stayed low
             assert row["failed_phase"] in PHASES
             if row["failed_phase"] == "lift" and row["object_index"] is not None:
-                assert rise["rise_after_lift_m"][str(row["object_index"])] < 0.06
+                assert physics["rise_after_lift_m"][str(row["object_index"])] < 0.06
 
 
-def test_replay_from_the_rows_grasps_reproduces_every_field(small_run):
-    result = replay_episode(small_run, 0, 0)
+def test_replay_from_the_rows_grasps_reproduces_every_field(antipodal_two_attempts):
+    result = replay_episode(antipodal_two_attempts, 0, 0)
     assert result.source == "recorded grasps" and len(result.attempts) == 2
     assert result.reproduced, [a.differences for a in result.attempts]
     # the replayed rows are the recorded ones, field for field (timings aside)
@@ -73,25 +77,20 @@ def test_replay_from_the_rows_grasps_reproduces_every_field(small_run):
                                                                            if k != "timing"}
 
 
-def test_replay_of_one_attempt_and_by_the_policy(small_run):
-    only_first = replay_episode(small_run, 0, 0, attempt=0, rerun_policy=True)
+def test_replay_of_one_attempt_and_by_the_policy(antipodal_two_attempts):
+    only_first = replay_episode(antipodal_two_attempts, 0, 0, attempt=0, rerun_policy=True)
     assert only_first.source == "policy" and [a.attempt for a in only_first.attempts] == [0]
     assert only_first.reproduced, only_first.attempts[0].differences
     with pytest.raises(ConfigError, match="attempts 0..1"):
-        replay_episode(small_run, 0, 0, attempt=5)
+        replay_episode(antipodal_two_attempts, 0, 0, attempt=5)
     with pytest.raises(ConfigError, match="no attempts of scene 3"):
-        replay_episode(small_run, 3, 0)
+        replay_episode(antipodal_two_attempts, 3, 0)
 
 
-def test_a_replay_that_differs_says_which_fields(small_run, tmp_path):
-    copy = tmp_path / "run"
-    copy.mkdir()
-    for name in ("run.json", "summary.json"):
-        (copy / name).write_text((small_run / name).read_text())
-    rows = read_rows(small_run / EPISODES_FILE)
-    first = next(r for r in rows if r["kind"] == "attempt")
-    first["outcome"] = "empty_close" if first["outcome"] == "success" else "success"  # a tampered row
-    (copy / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in rows))
+def test_a_replay_that_differs_says_which_fields(antipodal_two_attempts, tmp_path):
+    first = _attempts(antipodal_two_attempts)[0]["outcome"]
+    copy = _tampered_copy(antipodal_two_attempts, tmp_path / "run", "outcome",
+                          "empty_close" if first == "success" else "success")
     result = replay_episode(copy, 0, 0, attempt=0)
     assert not result.reproduced and any(d.startswith("outcome:") for d in result.attempts[0].differences)
 
@@ -113,23 +112,17 @@ def test_old_rows_without_grasps_replay_through_the_policy(capsys):
     assert result.reproduced or "does not record its CPU kernels" in out  # a difference is explained
 
 
-def test_a_replay_names_the_cpu_kernels_of_the_recording_and_of_this_machine(small_run, tmp_path, capsys):
+def test_a_replay_names_the_cpu_kernels_of_the_recording_and_of_this_machine(antipodal_two_attempts, tmp_path,
+                                                                              capsys):
     from grasp_bench.protocol.provenance import cpu_kernels
 
-    summary = json.loads((small_run / "summary.json").read_text())
+    summary = json.loads((antipodal_two_attempts / "summary.json").read_text())
     assert summary["versions"]["cpu_kernels"] == cpu_kernels() and cpu_kernels()["torch"]
-    result = replay_episode(small_run, 0, 0, attempt=0)
+    result = replay_episode(antipodal_two_attempts, 0, 0, attempt=0)
     assert result.same_kernels is True and result.reproduced
     # the same rows said to come from other kernels, and tampered: the difference is put down to the machine
-    copy = tmp_path / "run"
-    copy.mkdir()
-    (copy / "run.json").write_text((small_run / "run.json").read_text())
     summary["versions"]["cpu_kernels"] = {**cpu_kernels(), "torch": "SOME_OTHER_ISA"}
-    (copy / "summary.json").write_text(json.dumps(summary))
-    rows = read_rows(small_run / EPISODES_FILE)
-    first = next(r for r in rows if r["kind"] == "attempt")
-    first["detail"] = "tampered"
-    (copy / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    copy = _tampered_copy(antipodal_two_attempts, tmp_path / "run", "detail", "tampered", summary)
     assert main(["replay", str(copy), "--scene", "0", "--seed", "0", "--attempt", "0"]) == 1
     out = capsys.readouterr().out
     assert "SOME_OTHER_ISA" in out and "need not be a defect" in out

@@ -48,8 +48,8 @@ def _kernels_note(result) -> str:
     here = result.kernels_here
     if result.same_kernels is None:
         return (f"note: this run does not record its CPU kernels (runs before versions.cpu_kernels); this machine's "
-                f"are {here}. A bit-for-bit replay holds on the recording's kernels only: on others (AVX-512 vs "
-                f"AVX2) the IK's last bits differ and a marginal grasp can end otherwise (docs/seeds.md)")
+                f"are {here}. A bit-for-bit replay holds on the recording's kernels only: on other SIMD kernels "
+                f"the IK's last bits differ and a marginal grasp can end otherwise (docs/seeds.md)")
     if not result.same_kernels:
         return (f"note: recorded on CPU kernels {result.recorded_kernels}, replayed on {here}: a bit-for-bit replay "
                 f"holds on the recording's kernels only, so a difference here need not be a defect (docs/seeds.md)")

@@ -68,8 +68,8 @@ def file_sha256(path: Path) -> str:
 def cpu_kernels() -> dict:
     """The SIMD kernel sets this machine's numerical libraries dispatch to, e.g. ``{"torch": "AVX2",
     "numpy": ["X86_V3"]}``. Results are bit-reproducible only where these match: an FR3 IK solve in torch
-    rounds its last bits differently under AVX-512 and AVX2 kernels, and a grasp at the edge of a slip can
-    then end otherwise (docs/seeds.md, "Same seed, other CPU")."""
+    rounds its last bits differently under other kernels (AVX2 against scalar measured), and a grasp at the
+    edge of a slip can then end otherwise (docs/seeds.md, "Same seed, other CPU")."""
     kernels: dict = {}
     try:
         import torch

@@ -9,8 +9,8 @@ block existed, or ``rerun_policy=True``). Each replayed row is compared with the
 field (timings and tracebacks aside): the replay reproduces the episode when none differs.
 
 Bit for bit holds on the CPU kernels the run was recorded on (``versions.cpu_kernels``): torch's IK
-rounds its last bits otherwise under AVX-512 than under AVX2, and a grasp at the edge of a slip can
-then end otherwise. The replay reports both kernel sets so that a difference can be read for what it is.
+rounds its last bits otherwise under other SIMD kernels (AVX2, AVX-512, scalar), and a grasp at the
+edge of a slip can then end otherwise. The replay reports both kernel sets so that a difference can be read for what it is.
 """
 
 from __future__ import annotations
