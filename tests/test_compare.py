@@ -16,7 +16,7 @@ from grasp_bench.grasp import GraspSet
 from grasp_bench.policies.registry import make_policy
 from grasp_bench.protocol.compare import (
     METRICS, BootstrapConfig, IncomparableResultsError, compare_results, load_result, paired_bootstrap,
-    parse_gate, unit_counts,
+    parse_gate, render_markdown, unit_counts,
 )
 from grasp_bench.cli.compare import EXIT_CANNOT_COMPARE, EXIT_OK, EXIT_WORSE
 from grasp_bench.protocol.metrics import compute_metrics
@@ -282,6 +282,25 @@ def test_a_new_commit_is_a_warning_not_a_refusal(runs, tmp_path):
     other = _copy(bad, tmp_path / "other", lambda s: s["versions"].update(git_commit="0" * 40))
     comp = compare_results([good, other])["comparisons"][0]
     assert any("git commit differs" in w for w in comp["warnings"])
+
+
+def test_runs_from_other_cpu_kernels_compare_with_a_note_that_says_so(runs, tmp_path):
+    good, bad = runs
+    here = json.loads((good / SUMMARY_JSON).read_text())["versions"]["cpu_kernels"]
+    assert here and json.loads((bad / SUMMARY_JSON).read_text())["versions"]["cpu_kernels"] == here
+    same = compare_results([good, bad])["comparisons"][0]["warnings"]
+    assert not any("CPU kernels" in w for w in same)
+
+    other_kernels = {**here, "torch": "DEFAULT" if here.get("torch") != "DEFAULT" else "AVX2"}
+    other = _copy(bad, tmp_path / "other", lambda s: s["versions"].update(cpu_kernels=other_kernels))
+    report = compare_results([good, other])
+    (note,) = [w for w in report["comparisons"][0]["warnings"] if "CPU kernels" in w]
+    assert "CPU kernels differ" in note and repr(other_kernels) in note and "one machine" in note
+    assert "CPU kernels differ" in render_markdown(report)
+
+    unrecorded = _copy(bad, tmp_path / "unrecorded", lambda s: s["versions"].pop("cpu_kernels"))
+    (note,) = [w for w in compare_results([good, unrecorded])["comparisons"][0]["warnings"] if "CPU kernels" in w]
+    assert note.startswith("the candidate does not record its CPU kernels")
 
 
 def test_missing_or_unfinished_folders_are_clear_errors(runs, tmp_path, capsys):

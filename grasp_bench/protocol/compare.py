@@ -299,7 +299,31 @@ def check_comparable(baseline: ResultSet, candidate: ResultSet, vary=()) -> list
         a, b = _lookup(baseline.summary, keys), _lookup(candidate.summary, keys)
         if a != b:
             warnings.append(f"{label} differs: {a!r} (baseline) vs {b!r} (candidate)")
+    kernels = _kernel_warning(_lookup(baseline.summary, ("versions", "cpu_kernels")),
+                              _lookup(candidate.summary, ("versions", "cpu_kernels")))
+    if kernels:
+        warnings.append(kernels)
     return warnings
+
+
+def _kernel_warning(baseline_kernels, candidate_kernels) -> str | None:
+    """A note when the two runs may not have run on the same CPU kernels (None: they did, by their record).
+
+    Not a refusal: another machine is a fair place to run a benchmark, but outcomes are bit-exact per kernel
+    set only (an IK solve rounds its last bits otherwise and a marginal grasp ends otherwise), so a
+    difference between runs from two machines holds the machine's share as well as the checkpoint's.
+    """
+    if baseline_kernels == candidate_kernels and baseline_kernels is not None:
+        return None
+    if baseline_kernels is None and candidate_kernels is None:
+        return None  # two runs from before the record: nothing to say that is not said of every old run
+    unrecorded = [side for side, k in (("baseline", baseline_kernels), ("candidate", candidate_kernels)) if k is None]
+    what = (f"the {unrecorded[0]} does not record its CPU kernels (a run from before versions.cpu_kernels)"
+            if unrecorded else
+            f"CPU kernels differ: {baseline_kernels!r} (baseline) vs {candidate_kernels!r} (candidate)")
+    return (f"{what}; results are bit-exact per kernel set only, and another machine alone moved antipodal's "
+            "success rate on the delicate suite by +7.2 [-1.7, +17.1] points (docs/seeds.md, \"Same seed, other "
+            "CPU\"); for a gate, evaluate baseline and candidate on one machine (compare --policy ... --policy ...)")
 
 
 # -- statistics ------------------------------------------------------------------------------------
