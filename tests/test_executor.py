@@ -6,7 +6,7 @@ import pytest
 from grasp_bench.grasp import GraspSet
 from grasp_bench.outcome import Outcome
 from grasp_bench.robot.description import load_fr3
-from grasp_bench.robot.executor import GraspExecutor, ExecutorConfig
+from grasp_bench.robot.executor import OPENING_GRID_M, GraspExecutor, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics
 from grasp_bench.sim.pybullet_hand import PyBulletFloatingHand
 from grasp_bench.sim.pybullet_robot import PyBulletRobot
@@ -133,3 +133,20 @@ def test_a_grip_too_weak_to_hold_the_object_slips(delicate, kinematics, mode):
         result = weak.execute(grasp_on(world, delicate, 0), IDENTITY)
         assert result.outcome is Outcome.SLIPPED and result.object_name == "aa_battery"
         assert result.removed == ()
+
+
+def test_widths_a_kernels_last_bits_apart_give_the_same_physics(delicate, kinematics):
+    # A network's regressed width differs by up to ~6e-8 m between torch's kernel sets (executor.OPENING_GRID_M);
+    # the jaw opening is commanded on a 10 um grid, so the fingers, contacts and outcome are the same bit for bit.
+    records = []
+    for nudge in (0.0, 3e-8):
+        world, ex = make_world(delicate, kinematics, ["aa_battery"])
+        with world:
+            grasp = grasp_on(world, delicate, 0)
+            grasp.array[0, 1] += nudge
+            result = ex.execute(grasp, IDENTITY)
+            # the object's pose after the lift and hold, at full precision (the rows round theirs)
+            records.append((result.outcome, result.record["grasp"]["opening_m"], world.object_pose(0).tobytes()))
+    assert records[0][0] is Outcome.SUCCESS
+    assert records[0] == records[1]
+    assert abs(records[0][1] / OPENING_GRID_M - round(records[0][1] / OPENING_GRID_M)) < 1e-6

@@ -102,6 +102,7 @@ def test_old_rows_without_grasps_replay_through_the_policy(capsys):
     assert load_run_config(COMMITTED).policy == "antipodal"
     result = replay_episode(COMMITTED, 0, 0, attempt=0)
     assert result.source == "policy" and result.recorded_kernels is None and result.same_kernels is None
+    assert result.recorded_grids is None and not result.same_grids  # made before the command grids
     proposed = {"n_proposed", "grasp_rank", "grasp_width_m"}
     assert proposed <= set(result.attempts[0].recorded)
     assert not [d for d in result.attempts[0].differences if d.split(":")[0] in proposed]
@@ -109,7 +110,7 @@ def test_old_rows_without_grasps_replay_through_the_policy(capsys):
     out = capsys.readouterr().out
     assert "from the policy" in out and "attempt 0: recorded slipped_during_lift, replayed " in out
     assert code == (0 if result.reproduced else 1)
-    assert result.reproduced or "does not record its CPU kernels" in out  # a difference is explained
+    assert result.reproduced or "before the executor put its commands on grids" in out  # a difference is explained
 
 
 def test_a_replay_names_the_cpu_kernels_of_the_recording_and_of_this_machine(antipodal_two_attempts, tmp_path,
@@ -126,3 +127,19 @@ def test_a_replay_names_the_cpu_kernels_of_the_recording_and_of_this_machine(ant
     assert main(["replay", str(copy), "--scene", "0", "--seed", "0", "--attempt", "0"]) == 1
     out = capsys.readouterr().out
     assert "SOME_OTHER_ISA" in out and "need not be a defect" in out
+
+
+def test_a_replay_of_a_run_from_before_the_command_grids_says_so(antipodal_two_attempts, tmp_path, capsys):
+    from grasp_bench.protocol.provenance import command_grids
+
+    summary = json.loads((antipodal_two_attempts / "summary.json").read_text())
+    assert summary["versions"]["command_grids"] == command_grids() == {"ik_answer_rad": 1e-7, "opening_m": 1e-5}
+    assert replay_episode(antipodal_two_attempts, 0, 0, attempt=0).same_grids
+    del summary["versions"]["command_grids"]
+    copy = _tampered_copy(antipodal_two_attempts, tmp_path / "run", "detail", "tampered", summary)
+    (copy / "run.json").unlink(missing_ok=True)  # the grids are looked up in run.json too
+    result = replay_episode(copy, 0, 0, attempt=0)
+    assert result.recorded_grids is None and not result.same_grids
+    assert main(["replay", str(copy), "--scene", "0", "--seed", "0", "--attempt", "0"]) == 1
+    out = capsys.readouterr().out
+    assert "before the executor put its commands on grids" in out and "need not be a defect" in out

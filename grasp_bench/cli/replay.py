@@ -46,6 +46,12 @@ def _facts(row: dict) -> str:
 def _kernels_note(result) -> str:
     """Why a replay may differ: the CPU kernels the run was recorded on against this machine's."""
     here = result.kernels_here
+    if not result.same_grids:
+        recorded = ("before the executor put its commands on grids" if result.recorded_grids is None else
+                    f"with command grids {result.recorded_grids}")
+        return (f"note: this run was made {recorded}; this code rounds IK answers and jaw openings to "
+                f"{result.grids_here} (grasp_bench.protocol.provenance.command_grids): a marginal grasp can end "
+                f"otherwise on any machine, so a difference here need not be a defect (docs/seeds.md)")
     if result.same_kernels is None:
         return (f"note: this run does not record its CPU kernels (runs before versions.cpu_kernels); this machine's "
                 f"are {here}. A bit-for-bit replay holds on the recording's kernels only: on other SIMD kernels "

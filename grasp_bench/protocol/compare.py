@@ -70,6 +70,9 @@ _WARN_FIELDS = (
     ("git commit", ("versions", "git_commit")),
     ("numpy version", ("versions", "numpy")),
     ("torch version", ("versions", "torch")),
+    # None: a run from before the executor put its commands on grids (provenance.command_grids); its
+    # marginal grasps need not end as they would now.
+    ("command grids", ("versions", "command_grids")),
 )
 
 
@@ -321,9 +324,11 @@ def _kernel_warning(baseline_kernels, candidate_kernels) -> str | None:
     what = (f"the {unrecorded[0]} does not record its CPU kernels (a run from before versions.cpu_kernels)"
             if unrecorded else
             f"CPU kernels differ: {baseline_kernels!r} (baseline) vs {candidate_kernels!r} (candidate)")
-    return (f"{what}; results are bit-exact per kernel set only, and another machine alone moved antipodal's "
-            "success rate on the delicate suite by +7.2 [-1.7, +17.1] points (docs/seeds.md, \"Same seed, other "
-            "CPU\"); for a gate, evaluate baseline and candidate on one machine (compare --policy ... --policy ...)")
+    return (f"{what}; since the executor's command grids antipodal's and FineGrasp's outcomes on the delicate "
+            "suite agree between AVX2 and scalar kernels, but other policies' numerics need not, and before the "
+            "grids torch's scalar kernels alone moved antipodal's success rate by -9.0 [-15.1, -3.9] points "
+            "(docs/seeds.md, \"Same seed, other CPU\"); for a gate, evaluate baseline and candidate on one machine "
+            "(compare --policy ... --policy ...)")
 
 
 # -- statistics ------------------------------------------------------------------------------------

@@ -86,6 +86,18 @@ def cpu_kernels() -> dict:
     return kernels
 
 
+def command_grids() -> dict:
+    """The grids the executor puts its commands on, so that other CPU kernels' last bits do not reach the
+    physics: ``ik_answer_rad``, the FR3 IK's joint angles (``kinematics.ANSWER_GRID_RAD``), and ``opening_m``,
+    the jaw opening (``executor.OPENING_GRID_M``). Runs recorded before the grids (no such field) solved and
+    opened to the kernels' last bits: their marginal grasps need not end as a run made now does, on any
+    machine."""
+    from grasp_bench.robot.executor import OPENING_GRID_M
+    from grasp_bench.robot.kinematics import ANSWER_GRID_RAD
+
+    return {"ik_answer_rad": ANSWER_GRID_RAD, "opening_m": OPENING_GRID_M}
+
+
 def versions() -> dict:
     return {
         "grasp_bench": package_version("grasp-bench"),
@@ -97,4 +109,5 @@ def versions() -> dict:
         "git_commit": git_commit(),
         "build": build_id(),
         "cpu_kernels": cpu_kernels(),
+        "command_grids": command_grids(),
     }

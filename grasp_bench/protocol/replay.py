@@ -8,9 +8,10 @@ rebuilt from run.json / summary.json and reseeded as the runner seeds it (rows w
 block existed, or ``rerun_policy=True``). Each replayed row is compared with the recorded one, field by
 field (timings and tracebacks aside): the replay reproduces the episode when none differs.
 
-Bit for bit holds on the CPU kernels the run was recorded on (``versions.cpu_kernels``): torch's IK
-rounds its last bits otherwise under other SIMD kernels (AVX2, AVX-512, scalar), and a grasp at the
-edge of a slip can then end otherwise. The replay reports both kernel sets so that a difference can be read for what it is.
+Bit for bit holds for a run made with this code's command grids (``versions.command_grids``: IK answers
+and jaw openings rounded, so that other SIMD kernels' last bits do not reach the physics) and, for a
+policy whose own numerics differ between kernel sets, on the CPU kernels it was recorded on
+(``versions.cpu_kernels``). The replay reports both so that a difference can be read for what it is.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ import numpy as np
 from grasp_bench.config import BenchConfig, recorded_settings, with_overrides
 from grasp_bench.errors import ConfigError, ResultsError
 from grasp_bench.grasp import GRASP_ARRAY_LEN, GraspSet
-from grasp_bench.protocol.provenance import cpu_kernels
+from grasp_bench.protocol.provenance import command_grids, cpu_kernels
 from grasp_bench.protocol.runner import EPISODES_FILE, RUN_JSON, SUMMARY_JSON, RunConfig, make_env, read_rows, run_episode
 
-__all__ = ["AttemptReplay", "EpisodeReplay", "RecordedPolicy", "load_run_config", "recorded_action", "recorded_cpu_kernels",
+__all__ = ["AttemptReplay", "EpisodeReplay", "RecordedPolicy", "load_run_config", "recorded_action", "recorded_cpu_kernels", "recorded_version",
            "replay_episode"]
 
 IGNORED_KEYS = frozenset({"timing", "traceback"})
@@ -68,6 +69,16 @@ class EpisodeReplay:
     """The CPU kernels the run recorded (``versions.cpu_kernels``; None: the run predates the field)."""
     kernels_here: dict | None = None
     """This machine's (``provenance.cpu_kernels``)."""
+    recorded_grids: dict | None = None
+    """The command grids the run was made with (``versions.command_grids``; None: before the grids)."""
+    grids_here: dict | None = None
+    """This code's (``provenance.command_grids``)."""
+
+    @property
+    def same_grids(self) -> bool:
+        """Whether the run put its IK answers and jaw openings on the grids this code does. If not, its
+        marginal grasps need not end as they do now, on any machine."""
+        return self.recorded_grids == self.grids_here
 
     @property
     def same_kernels(self) -> bool | None:
@@ -104,18 +115,23 @@ def load_run_config(run_dir: Path) -> RunConfig:
                       f"`grasp-bench evaluate`")
 
 
-def recorded_cpu_kernels(run_dir: Path) -> dict | None:
-    """The ``versions.cpu_kernels`` a run's summary.json (or run.json) recorded; None where neither has it."""
+def recorded_version(run_dir: Path, key: str):
+    """``versions[key]`` as a run's summary.json (or run.json) recorded it; None where neither has it."""
     for name in (SUMMARY_JSON, RUN_JSON):
         path = Path(run_dir) / name
         if path.is_file():
             try:
-                kernels = (json.loads(path.read_text(encoding="utf-8")).get("versions") or {}).get("cpu_kernels")
+                value = (json.loads(path.read_text(encoding="utf-8")).get("versions") or {}).get(key)
             except (json.JSONDecodeError, AttributeError):
                 continue
-            if kernels is not None:
-                return kernels
+            if value is not None:
+                return value
     return None
+
+
+def recorded_cpu_kernels(run_dir: Path) -> dict | None:
+    """The ``versions.cpu_kernels`` a run's summary.json (or run.json) recorded; None where neither has it."""
+    return recorded_version(run_dir, "cpu_kernels")
 
 
 def recorded_action(row: dict):
@@ -226,4 +242,5 @@ def replay_episode(run_dir: Path, scene: int, seed: int, attempt: int | None = N
         env.close()
     pairs = [AttemptReplay(r, replayed[i] if i < len(replayed) else None) for i, r in enumerate(recorded)]
     return EpisodeReplay(run=run_dir, scene=scene, seed=seed, source=source, attempts=pairs,
-                         recorded_kernels=recorded_cpu_kernels(run_dir), kernels_here=cpu_kernels())
+                         recorded_kernels=recorded_cpu_kernels(run_dir), kernels_here=cpu_kernels(),
+                         recorded_grids=recorded_version(run_dir, "command_grids"), grids_here=command_grids())

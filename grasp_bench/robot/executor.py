@@ -28,13 +28,20 @@ from grasp_bench.robot.config import MIN_CLEARANCE_RISE, MODES, ExecutorConfig
 from grasp_bench.robot.kinematics import FR3Kinematics, converged
 from grasp_bench.sim.backend import Arm, FloatingHand, Robot, World
 
-__all__ = ["MODES", "Candidate", "ExecutorConfig", "GraspExecutor", "GraspFilter", "fingertip_points", "grasps_to_tcp"]
+__all__ = ["MODES", "OPENING_GRID_M", "Candidate", "ExecutorConfig", "GraspExecutor", "GraspFilter", "fingertip_points", "grasps_to_tcp"]
 
 # GraspNet gripper frame (x approach, y closing, z height) -> Franka TCP frame (z approach, y finger
 # motion, x = y cross z). Columns are the TCP axes written in the grasp frame.
 R_GRASP_TCP = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 # The same grasp with the hand turned half a turn about the approach: the fingers are symmetric.
 R_FLIP = np.diag([-1.0, -1.0, 1.0])
+# Jaw openings are commanded on this grid (m). A network's regressed width carries its forward pass's last
+# bits, which torch's kernel sets round differently (FineGrasp, 5 delicate scenes x 1024 grasps: up to
+# 5.7e-8 m apart between AVX2 and scalar kernels), and the fingers' contact turns that into other outcomes
+# as the IK's last bits did (kinematics.ANSWER_GRID_RAD). 10 um is 175 times that gap and a two-thousandth
+# of the opening margin; with both grids FineGrasp's 25 delicate episodes went the same way on both kernel
+# sets (results/cpu_kernels/command_grids/).
+OPENING_GRID_M = 1e-5
 
 @dataclass(frozen=True)
 class Candidate:
@@ -42,7 +49,8 @@ class Candidate:
 
     rank: int
     width_m: float
-    """The jaw opening used on the approach (the grasp's width plus the margin, capped at the stroke)."""
+    """The jaw opening used on the approach (the grasp's width plus the margin, capped at the stroke, on
+    OPENING_GRID_M)."""
     grasp_width_m: float
     """The width the policy proposed."""
     T_world_tcp: np.ndarray
@@ -103,7 +111,8 @@ class GraspFilter:
             return None
         world = grasps[ranked].transformed(T_world_camera)
         T_tcp = grasps_to_tcp(world, fingertip_below_tcp_m)
-        widths = np.clip(world.widths + cfg.open_margin_m, 0.0, max_width_m)
+        widths = np.minimum(np.round(np.clip(world.widths + cfg.open_margin_m, 0.0, max_width_m) / OPENING_GRID_M)
+                            * OPENING_GRID_M, max_width_m)
         approach = T_tcp[:, :3, 2]
         # Table clearance: shift back along the approach until the lowest pad corner clears the table.
         low = fingertip_points(T_tcp, widths, fingertip_below_tcp_m)[:, :, 2].min(axis=1)

@@ -25,7 +25,7 @@ from pytorch_kinematics.transforms.rotation_conversions import matrix_to_quatern
 from grasp_bench.errors import ConfigError, RobotDescriptionError
 from grasp_bench.robot.description import RobotDescription
 
-__all__ = ["FR3Kinematics", "IKResult", "converged"]
+__all__ = ["ANSWER_GRID_RAD", "FR3Kinematics", "IKResult", "converged"]
 
 # (random restarts, max iterations, stop a target once all its restarts stall) per round. Round 0 runs
 # from the seed configuration alone; later rounds only for the targets still unsolved. Tuned on 256
@@ -38,6 +38,14 @@ _ROUNDS = ((0, 40, True), (7, 60, False), (32, 120, False))
 # gets there or stops improving: it would otherwise return the first iterate inside the caller's
 # tolerance, usually right at its edge (0.3 mm, 0.5 deg), and a grasp wants the pose itself.
 _SOLVER_TOL = (1e-6, 1e-5)
+# IK answers leave the solver rounded to this grid (rad). torch's CPU kernel sets (AVX2, AVX-512, scalar)
+# round the solver's last bits differently: over 500 targets its raw answers differed by a median 7e-16 rad
+# and at most 4e-9 rad (benchmarks/ik_kernel_sensitivity.py), and contact physics turned that into other
+# outcomes at marginal grasps (13 of 25 antipodal episodes agreed between AVX2 and scalar kernels). On a
+# grid 25 times the largest gap the answers are equal bit for bit, and with the jaw opening on its grid too
+# (executor.OPENING_GRID_M) every episode agreed (results/cpu_kernels/command_grids/). A step of 1e-7 rad
+# moves the TCP by well under a micrometre, a thousandth of the callers' 1 mm tolerance.
+ANSWER_GRID_RAD = 1e-7
 
 
 def converged(result: "IKResult") -> np.ndarray:
@@ -252,7 +260,13 @@ class FR3Kinematics:
     FK matches PyBullet to 5e-8 m; that is PyBullet's own single-precision build.
     """
 
-    def __init__(self, description: RobotDescription, *, dtype: torch.dtype = torch.float64):
+    def __init__(self, description: RobotDescription, *, dtype: torch.dtype = torch.float64,
+                 answer_grid_rad: float = ANSWER_GRID_RAD):
+        """``answer_grid_rad``: the grid IK answers are rounded to (rad; 0: the solver's raw answers, which
+        are reproducible on one CPU kernel set only; see ANSWER_GRID_RAD)."""
+        if not (answer_grid_rad >= 0 and np.isfinite(answer_grid_rad)):
+            raise ConfigError(f"answer_grid_rad must be a finite value >= 0 (rad), got {answer_grid_rad!r}.")
+        self.answer_grid_rad = float(answer_grid_rad)
         try:
             text = description.urdf_path.read_text(encoding="utf-8")
             chain = _build_chain(text, description.base_link, description.tcp_link, dtype)
@@ -404,6 +418,18 @@ class FR3Kinematics:
                 q_best[idx], pos_best[idx], rot_best[idx], ok_best[idx] = (
                     c_q[better], c_pos[better], c_rot[better], c_ok[better])
                 todo = todo[~c_ok]
+            if self.answer_grid_rad > 0:
+                # The errors and success are those of the answer as returned (rounding can lose a
+                # success at a tolerance's edge, never make one).
+                q_best = self._on_grid(q_best)
+                pos_best, rot_best = self._errors(q_best, target)
+                ok_best = ok_best & (pos_best <= pos_tol_m) & (rot_best <= rot_tol_rad)
         return IKResult(q=q_best.numpy().astype(np.float64), success=ok_best.numpy().copy(),
                         pos_error_m=pos_best.numpy().astype(np.float64),
                         rot_error_rad=rot_best.numpy().astype(np.float64))
+
+    def _on_grid(self, q: torch.Tensor) -> torch.Tensor:
+        """``q`` rounded to ``answer_grid_rad`` and kept inside the limits. Rounding is elementwise IEEE
+        arithmetic, the same on every kernel set, and a value already on the grid stays where it is."""
+        g = self.answer_grid_rad
+        return torch.clamp(torch.round(q / g) * g, self._lower, self._upper)
