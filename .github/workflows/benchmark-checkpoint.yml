@@ -18,7 +18,7 @@ on:
         default: ""
       baseline:
         description: "stored baseline result folder"
-        default: "results/delicate/antipodal"
+        default: "results/ci_baseline/antipodal"
       gate:
         description: "--fail-if-worse METRIC[:MARGIN]"
         default: "success_rate:0.05"
@@ -40,7 +40,7 @@ env:
   # On a pull request the inputs are empty: repository variables, then these defaults, apply.
   POLICY: ${{ inputs.policy || vars.BENCH_POLICY || 'antipodal' }}
   CHECKPOINT: ${{ inputs.checkpoint || vars.BENCH_CHECKPOINT || '' }}
-  BASELINE: ${{ inputs.baseline || vars.BENCH_BASELINE || 'results/delicate/antipodal' }}
+  BASELINE: ${{ inputs.baseline || vars.BENCH_BASELINE || 'results/ci_baseline/antipodal' }}
   GATE: ${{ inputs.gate || vars.BENCH_GATE || 'success_rate:0.05' }}
   # pytorch-kinematics IK is several times faster single-threaded on small runners (robot/README.md).
   OMP_NUM_THREADS: "1"
