@@ -43,7 +43,10 @@ def solve(capability: str | None, targets: int, folder: Path, grid: float) -> tu
     if capability is not None:
         env["ATEN_CPU_CAPABILITY"] = capability
     out = folder / f"q_{capability or 'native'}_{grid:g}.npy"
-    done = subprocess.run([sys.executable, "-c", _SOLVE, str(out), str(targets), repr(grid)], env=env, capture_output=True,
+    # cwd outside the checkout: `python -c` puts it first on sys.path, and a checkout's grasp_bench lacks the
+    # data folders an installed (non-editable) one has.
+    done = subprocess.run([sys.executable, "-c", _SOLVE, str(out), str(targets), repr(grid)], env=env, cwd=folder,
+                          capture_output=True,
                           text=True, check=True)
     return done.stdout.strip().splitlines()[-1], np.load(out)
 

@@ -38,20 +38,23 @@ def kin():
     return FR3Kinematics(load_fr3())
 
 
-def _solve_in(capability: str | None, grid: float) -> tuple[str, str, str]:
+def _solve_in(capability: str | None, grid: float, cwd) -> tuple[str, str, str]:
     env = dict(os.environ)
     env.pop("ATEN_CPU_CAPABILITY", None)
     if capability is not None:
         env["ATEN_CPU_CAPABILITY"] = capability
+    # Outside the checkout: `python -c` puts the working directory first on sys.path, and the checkout's
+    # grasp_bench lacks the data folders an installed one has.
     done = subprocess.run([sys.executable, "-c", _SOLVE, repr(grid)], env=env, capture_output=True, text=True,
-                          check=True, timeout=300)
+                          timeout=300, cwd=cwd)
+    assert done.returncode == 0, done.stderr[-2000:]
     kernels, q_hex, ok_hex = done.stdout.strip().splitlines()[-3:]
     return kernels, q_hex, ok_hex
 
 
-def test_answers_are_bit_equal_on_this_machines_kernels_and_torchs_scalar_ones():
-    native = _solve_in(None, ANSWER_GRID_RAD)
-    scalar = _solve_in("default", ANSWER_GRID_RAD)
+def test_answers_are_bit_equal_on_this_machines_kernels_and_torchs_scalar_ones(tmp_path):
+    native = _solve_in(None, ANSWER_GRID_RAD, tmp_path)
+    scalar = _solve_in("default", ANSWER_GRID_RAD, tmp_path)
     assert scalar[0] == "DEFAULT"
     assert native[1:] == scalar[1:], f"IK answers differ between {native[0]} and {scalar[0]} kernels"
 
