@@ -324,9 +324,9 @@ def _kernel_warning(baseline_kernels, candidate_kernels) -> str | None:
     what = (f"the {unrecorded[0]} does not record its CPU kernels (a run from before versions.cpu_kernels)"
             if unrecorded else
             f"CPU kernels differ: {baseline_kernels!r} (baseline) vs {candidate_kernels!r} (candidate)")
-    return (f"{what}; since the executor's command grids antipodal's and FineGrasp's outcomes on the delicate "
-            "suite agree between AVX2 and scalar kernels, but other policies' numerics need not, and before the "
-            "grids torch's scalar kernels alone moved antipodal's success rate by -9.0 [-15.1, -3.9] points "
+    return (f"{what}; since the executor's command grids the outcomes of antipodal and the three shipped "
+            "networks on the delicate suite agree between AVX2 and scalar kernels, other policies' need not, and "
+            "before the grids torch's scalar kernels alone moved antipodal's success rate by -9.0 [-15.1, -3.9] points "
             "(docs/seeds.md, \"Same seed, other CPU\"); for a gate, evaluate baseline and candidate on one machine "
             "(compare --policy ... --policy ...)")
 
