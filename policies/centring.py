@@ -19,20 +19,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from grasp_bench.grasp import GraspSet
+from grasp_bench.grasp import WIDTH, GraspSet
 
 __all__ = ["centre_on_cloud"]
 
 
 def centre_on_cloud(grasps: GraspSet, points: np.ndarray, pad_length_m: float = 0.0185,
-                    pad_half_height_m: float = 0.00875, min_points: int = 3) -> GraspSet:
+                    pad_half_height_m: float = 0.00875, min_points: int = 3, fit_width: bool = False) -> GraspSet:
     """The grasps shifted along their closing axes to the middle of the cloud ``points`` (N x 3, the
     grasps' frame, table removed, metres) that lie inside the open jaws.
 
     A point is inside when, in the grasp frame (x approach, y closing, z height), it lies within half the
     width along y, within ``pad_half_height_m`` along z, and along x between the fingertips (``depth``)
     and ``pad_length_m`` behind them: where the pads close. The shift is at most half the width; a grasp
-    with fewer than ``min_points`` points inside keeps its place."""
+    with fewer than ``min_points`` points inside keeps its place. With ``fit_width`` the width becomes the
+    extent of those points along the closing axis, so the centred jaws (width plus the executor's margin)
+    stay inside the region the original width swept: the collision test made there still holds."""
     if len(grasps) == 0 or len(points) == 0:
         return grasps
     from scipy.spatial import cKDTree
@@ -54,4 +56,6 @@ def centre_on_cloud(grasps: GraspSet, points: np.ndarray, pad_length_m: float = 
         y = local[inside, 1]
         shift = float(np.clip((y.min() + y.max()) / 2, -w[i] / 2, w[i] / 2))
         arr[i, 13:16] = t[i] + shift * R[i][:, 1]
+        if fit_width:
+            arr[i, WIDTH] = float(min(y.max() - y.min(), w[i]))
     return GraspSet(arr)

@@ -41,6 +41,7 @@ __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
 log = logging.getLogger(__name__)
 
 _CHUNK = 4096  # (point, view, angle) candidates per collision test
+_DENSE_SURFACE_M = 0.001  # spacing of the true-surface sample that ``centre_on_mesh`` centres on, metres
 
 
 def default_label_dir() -> Path:
@@ -79,6 +80,11 @@ class LabelReplayConfig:
     """``ExecutionModel.max_lever_fraction`` of the masks; set it as the dataset was made."""
     max_plate_tilt_deg: float = ExecutionModel.max_plate_tilt_deg
     """``ExecutionModel.max_plate_tilt_deg`` of the masks (180: no thin-plate rule); set it as the dataset was made."""
+    centre_on_mesh: bool = False
+    """Privileged diagnostic: move each grasp along its closing axis to the middle of its own object's true
+    surface between the jaws (a 1 mm sample of the mesh, neighbours left out) and fit its width to that
+    extent, as labels centred between their two contacts would place it. Not a label the networks learn:
+    it measures what the surface-point convention (one contact at the grasp centre) costs in our physics."""
     snap: str = "none"
     """Quantise each grasp as a GraspSet head must (:mod:`~grasp_bench.simgraspnet.lattice`): ``none``;
     ``after_mask`` (mask the label grasps, then snap the survivors to the camera's 300 template views x 12
@@ -213,7 +219,27 @@ class LabelReplayPolicy:
         )
         if cfg.centre:
             world = centre_on_cloud(world, workspace_points(observation))
+        if cfg.centre_on_mesh:
+            world = self._centred_on_meshes(world, poses, paths)
         return world.transformed(np.linalg.inv(T_wc))
+
+    def _centred_on_meshes(self, world: GraspSet, poses: dict, paths: dict) -> GraspSet:
+        """``world`` (world frame) with each grasp centred on its own object's true surface, width fitted."""
+        arr = world.array.copy()
+        ids = world.object_ids.astype(int)
+        for i in np.unique(ids):
+            rows = np.flatnonzero(ids == i)
+            surface = transform_points(poses[int(i)], self._dense_surface(paths[int(i)]))
+            arr[rows] = centre_on_cloud(GraspSet(world.array[rows]), surface, fit_width=True).array
+        return GraspSet(arr)
+
+    def _dense_surface(self, mesh_path: str) -> np.ndarray:
+        key = mesh_path + "#dense"
+        if key not in self._surface:
+            from grasp_bench.simgraspnet.labels import collision_points
+
+            self._surface[key] = collision_points(self._mesh(mesh_path), _DENSE_SURFACE_M)
+        return self._surface[key]
 
     # ------------------------------------------------------------------------------------------
     @staticmethod

@@ -29,3 +29,13 @@ def test_grasp_with_nothing_between_its_jaws_stays():
     g = GraspSet.from_components([0.9], [0.02], [0.01], R_TOP_DOWN[None], np.array([[0.2, 0.2, 0.006]]))
     np.testing.assert_array_equal(centre_on_cloud(g, lying_cylinder_top()).array, g.array)
     np.testing.assert_array_equal(centre_on_cloud(g, np.zeros((0, 3))).array, g.array)
+
+
+def test_fitted_width_is_the_objects_extent_and_stays_inside_the_original_jaws():
+    r = 0.006
+    g = GraspSet.from_components([0.9], [4 * r], [0.01], R_TOP_DOWN[None], np.array([[0.0, r, r]]))
+    out = centre_on_cloud(g, lying_cylinder_top(r), fit_width=True)
+    assert abs(out.widths[0] - 2 * r) < 0.001  # the diameter, not twice it
+    lo, hi = out.translations[0, 1] - out.widths[0] / 2, out.translations[0, 1] + out.widths[0] / 2
+    assert g.translations[0, 1] - g.widths[0] / 2 <= lo and hi <= g.translations[0, 1] + g.widths[0] / 2
+    assert centre_on_cloud(g, lying_cylinder_top(r)).widths[0] == g.widths[0]  # off: the width is kept

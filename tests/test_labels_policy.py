@@ -74,3 +74,21 @@ def test_prepare_caches_each_objects_labels_before_the_first_plan(tmp_path):
     again.prepare((battery,))  # a hit: nothing new is written
     assert sorted(p.name for p in tmp_path.glob("*.npz")) == written
     np.testing.assert_array_equal(again._object_labels(battery)[1], policy._object_labels(battery)[1])
+
+
+def test_centring_on_the_mesh_moves_grasps_along_their_closing_axes_only(label_dir):
+    """The privileged ``centre_on_mesh`` diagnostic: the same grasps, each slid along its own closing axis
+    onto the battery between its jaws, with the width fitted to what lies there (never wider)."""
+    plain, _ = _attempt(label_dir, AA_BATTERY_SEED, execute=False)
+    centred, _ = _attempt(label_dir, AA_BATTERY_SEED, execute=False, centre_on_mesh=True)
+    assert len(centred) == len(plain) > 0
+    np.testing.assert_array_equal(centred.rotations, plain.rotations)
+    shift = centred.translations - plain.translations
+    closing = plain.rotations[:, :, 1]
+    np.testing.assert_allclose(np.cross(shift, closing), 0.0, atol=1e-9)
+    assert np.all(centred.widths <= plain.widths + 1e-12)
+    # GraspNet's labels reach from one contact across the battery (14.5 mm) and as far again (~29 mm); the
+    # fitted width is the chord between the pads: the diameter, or a little more where the line is oblique
+    across = plain.widths > 0.025
+    assert across.any()
+    assert np.all(centred.widths[across] > 0.0140) and np.all(centred.widths[across] < 0.7 * plain.widths[across])
