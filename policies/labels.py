@@ -42,6 +42,11 @@ log = logging.getLogger(__name__)
 
 _CHUNK = 4096  # (point, view, angle) candidates per collision test
 _DENSE_SURFACE_M = 0.001  # spacing of the true-surface sample that ``centre_on_mesh`` centres on, metres
+# ``centre_on_mesh`` centres on every object point the fingers sweep on their way in, not only on those the
+# pads end on: the pre-grasp stand-off (ExecutorConfig.pregrasp_distance_m, 0.1 m) plus the finger's length
+# (robots/fr3/franka_hand.json, 47 mm). Centred on the pad band alone, the fitted jaws landed on the parts
+# of an object above the band: 16 collisions on approach in 25 episodes against 4 (docs/neural_collapse.md).
+_SWEPT_LENGTH_M = 0.1 + 0.047
 
 
 def default_label_dir() -> Path:
@@ -82,9 +87,10 @@ class LabelReplayConfig:
     """``ExecutionModel.max_plate_tilt_deg`` of the masks (180: no thin-plate rule); set it as the dataset was made."""
     centre_on_mesh: bool = False
     """Privileged diagnostic: move each grasp along its closing axis to the middle of its own object's true
-    surface between the jaws (a 1 mm sample of the mesh, neighbours left out) and fit its width to that
-    extent, as labels centred between their two contacts would place it. Not a label the networks learn:
-    it measures what the surface-point convention (one contact at the grasp centre) costs in our physics."""
+    surface between the jaws (a 1 mm sample of the mesh, neighbours left out, every point the fingers sweep
+    on the approach) and fit its width to that extent, as labels centred between their contacts would be. Not a label the networks learn:
+    it measures what the surface-point convention (one contact at the grasp centre) costs in our physics. A
+    centred grasp that fails the scene mask at its depth (the hand moved sideways) stays where it was."""
     snap: str = "none"
     """Quantise each grasp as a GraspSet head must (:mod:`~grasp_bench.simgraspnet.lattice`): ``none``;
     ``after_mask`` (mask the label grasps, then snap the survivors to the camera's 300 template views x 12
@@ -220,17 +226,26 @@ class LabelReplayPolicy:
         if cfg.centre:
             world = centre_on_cloud(world, workspace_points(observation))
         if cfg.centre_on_mesh:
-            world = self._centred_on_meshes(world, poses, paths)
+            world = self._centred_on_meshes(world, poses, paths, scene_pts, model)
         return world.transformed(np.linalg.inv(T_wc))
 
-    def _centred_on_meshes(self, world: GraspSet, poses: dict, paths: dict) -> GraspSet:
-        """``world`` (world frame) with each grasp centred on its own object's true surface, width fitted."""
+    def _centred_on_meshes(self, world: GraspSet, poses: dict, paths: dict, scene_pts: np.ndarray,
+                           model: ExecutionModel | None) -> GraspSet:
+        """``world`` (world frame) with each grasp centred on its own object's true surface, width fitted,
+        where the centred grasp passes the same scene mask at its depth; elsewhere the grasp as it was."""
+        from grasp_bench.simgraspnet.labels import DEPTHS_M
+
         arr = world.array.copy()
         ids = world.object_ids.astype(int)
         for i in np.unique(ids):
             rows = np.flatnonzero(ids == i)
             surface = transform_points(poses[int(i)], self._dense_surface(paths[int(i)]))
-            arr[rows] = centre_on_cloud(GraspSet(world.array[rows]), surface, fit_width=True).array
+            moved = centre_on_cloud(GraspSet(world.array[rows]), surface, pad_length_m=_SWEPT_LENGTH_M, fit_width=True)
+            coll = grasp_collision(moved.translations, moved.rotations, moved.widths, scene_pts, model,
+                                   obj=grasped_object(self._mesh(paths[int(i)]), poses[int(i)]))
+            column = np.abs(np.asarray(DEPTHS_M)[None, :] - moved.depths[:, None]).argmin(axis=1)
+            ok = ~coll[np.arange(len(rows)), column]
+            arr[rows[ok]] = moved.array[ok]
         return GraspSet(arr)
 
     def _dense_surface(self, mesh_path: str) -> np.ndarray:
