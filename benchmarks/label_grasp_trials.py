@@ -30,7 +30,10 @@ RULES_OFF = {"max_lever_fraction": math.inf, "max_plate_tilt_deg": 180.0, "max_c
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scene", type=int, required=True)
+    parser.add_argument("--scene", type=int, default=None, help="delicate suite scene (or give --pile-size)")
+    parser.add_argument("--pile-size", type=int, default=None,
+                        help="instead of a suite scene, a random pile of this many delicate-set objects, picked by "
+                             "--seed: trials away from the benchmark's own scenes")
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--object", required=True, help="object name, e.g. key")
     parser.add_argument("--grasps", type=int, default=12)
@@ -55,11 +58,18 @@ def main() -> None:
         overrides[key] = float(value)
     policy = LabelReplayPolicy(LabelReplayConfig(label_dir=args.label_dir, top_k=20000, **overrides))
     replay = LabelReplayPolicy(LabelReplayConfig(label_dir=args.label_dir))
-    env = ClutterClearEnv(privileged=True)
+    if (args.scene is None) == (args.pile_size is None):
+        raise SystemExit("give exactly one of --scene (a delicate suite scene) and --pile-size (a random pile)")
+    if args.pile_size is not None:
+        env = ClutterClearEnv(suite="pile", object_set="delicate", pile_size=args.pile_size, privileged=True)
+        reset_options, where = {}, f"pile{args.pile_size}"
+    else:
+        env = ClutterClearEnv(privileged=True)
+        reset_options, where = {"scene": args.scene}, f"scene{args.scene}"
 
     def start() -> Observation:
         """The env at (scene, seed) after ``--after`` attempts of the default label replay."""
-        obs, info = env.reset(seed=args.seed, options={"scene": args.scene})
+        obs, info = env.reset(seed=args.seed, options=reset_options)
         for _ in range(args.after):
             obs, _, terminated, truncated, info = env.step(replay.plan(Observation.from_gym(obs, info.get("privileged"))))
             if terminated or truncated:
@@ -70,7 +80,7 @@ def main() -> None:
     names = first.privileged["object_names"]
     ids = [int(i) for i, name in names.items() if name == args.object]
     if not ids:
-        raise SystemExit(f"no {args.object!r} in delicate scene {args.scene}, seed {args.seed}: {sorted(names.values())}")
+        raise SystemExit(f"no {args.object!r} in {where}, seed {args.seed}: {sorted(names.values())}")
     T_wo = np.asarray(first.privileged["object_poses"][ids[0]])
     import trimesh
 
@@ -81,14 +91,14 @@ def main() -> None:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"scene{args.scene}_seed{args.seed}_after{args.after}_{args.object}.jsonl"
+    path = out / f"{where}_seed{args.seed}_after{args.after}_{args.object}.jsonl"
     with open(path, "w") as fh:
         for j in rows:
             R, t = world.rotations[j], world.translations[j]
             start()
             attempt = env.step(grasps[np.array([j])])[4]["attempt"]
             row = {
-                "scene": args.scene, "seed": args.seed, "after": args.after, "object": args.object, "rank": int(j),
+                "scene": args.scene, "pile_size": args.pile_size, "seed": args.seed, "after": args.after, "object": args.object, "rank": int(j),
                 "outcome": attempt["outcome"], "lifted": attempt.get("object_name"),
                 "score": round(float(grasps.scores[j]), 4), "width_m": round(float(grasps.widths[j]), 5),
                 "lever_m": round(float(np.linalg.norm(np.cross(obj.com_world - t, R[:, 1]))), 4),
