@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.grasp import GraspSet
+from grasp_bench.grasp import ROTATION, GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
@@ -91,6 +91,19 @@ class LabelReplayConfig:
     on the approach) and fit its width to that extent, as labels centred between their contacts would be. Not a label the networks learn:
     it measures what the surface-point convention (one contact at the grasp centre) costs in our physics. A
     centred grasp that fails the scene mask at its depth (the hand moved sideways) stays where it was."""
+    straight_down_deg: float = 0.0
+    """Diagnostic: turn each grasp whose approach is within this angle of straight down (world -z) onto
+    it, by the smallest rotation, where the turned grasp passes the scene mask (0: off). GraspNet's 300-view
+    lattice has no view straight down; on a key lying flat its nearest label approaches are 4.4-4.7 degrees
+    off, which drops one pad corner to the table clearance and lifts the opposite one above the 2 mm plate;
+    the oracle keeps flat objects within 3 degrees."""
+    tie_break: str = "graspness"
+    """Order among grasps of one label score: ``graspness`` (the point's share of valid grasps, where a
+    network seeds: the targets' own order) or ``physics``, a diagnostic that ranks them with the oracle's
+    weights for verticality and centrality (``policies/oracle.py``): 0.25 x the approach's downward
+    component + 0.15 x (1 - the closing line's distance from the centre of mass / the object's
+    half-length, as the lever rule measures it). It asks whether targets scored for our physics, not only
+    by friction, would lift the ceiling."""
     snap: str = "none"
     """Quantise each grasp as a GraspSet head must (:mod:`~grasp_bench.simgraspnet.lattice`): ``none``;
     ``after_mask`` (mask the label grasps, then snap the survivors to the camera's 300 template views x 12
@@ -112,10 +125,45 @@ class LabelReplayConfig:
             "max_lever_fraction": self.max_lever_fraction > 0,
             "max_plate_tilt_deg": 0 < self.max_plate_tilt_deg <= 180,
             "snap": self.snap in ("none", "after_mask", "before_mask"),
+            "tie_break": self.tie_break in ("graspness", "physics"),
+            "straight_down_deg": 0 <= self.straight_down_deg < 90,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ConfigError(f"LabelReplayConfig: invalid {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+
+
+def _physics_tie_break(T_world_object: np.ndarray, R_label: np.ndarray, centres_world: np.ndarray,
+                       view_angle: np.ndarray, obj) -> np.ndarray:
+    """The oracle's verticality and centrality terms, with its weights (``policies/oracle.py``), of label
+    grasps at ``centres_world`` (N x 3, m) with label rotations ``R_label[view_angle]`` on the placed object."""
+    from grasp_bench.policies.oracle import W_CENTRAL, W_VERTICAL
+
+    R = T_world_object[:3, :3]
+    approach = (R @ R_label[:, :, 0].T).T[view_angle]
+    closing = (R @ R_label[:, :, 1].T).T[view_angle]
+    lever = np.linalg.norm(np.cross(obj.com_world - centres_world, closing), axis=1)
+    central = np.clip(1.0 - lever / max(obj.half_length_m, 1e-3), 0.0, 1.0)
+    return W_VERTICAL * np.clip(-approach[:, 2], 0.0, 1.0) + W_CENTRAL * central
+
+
+def straight_down(grasps_world: GraspSet, max_deg: float) -> GraspSet:
+    """``grasps_world`` with every approach within ``max_deg`` (degrees) of world -z turned onto -z by the
+    smallest rotation (about approach x down), the grasp point kept; the others unchanged."""
+    arr = grasps_world.array.copy()
+    R = grasps_world.rotations
+    down = np.array([0.0, 0.0, -1.0])
+    approach = R[:, :, 0]
+    cos = np.clip(approach @ down, -1.0, 1.0)
+    turn = np.flatnonzero((cos >= np.cos(np.radians(max_deg))) & (cos < 1.0))
+    if turn.size:
+        from scipy.spatial.transform import Rotation
+
+        axis = np.cross(approach[turn], down)
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        rot = Rotation.from_rotvec(axis * np.arccos(cos[turn])[:, None]).as_matrix()
+        arr[turn, ROTATION] = (rot @ R[turn]).reshape(len(turn), 9)
+    return GraspSet(arr)
 
 
 class LabelReplayPolicy:
@@ -178,13 +226,16 @@ class LabelReplayPolicy:
             p, a = np.nonzero(best > 0)
             if len(p) == 0:
                 continue
-            pooled.append((i, T, lab, vis, p, a, best[p, a], graspness_all[vis][p], grasped_object(self._mesh(paths[i]), T)))
+            obj = grasped_object(self._mesh(paths[i]), T)
+            tie = graspness_all[vis][p] if cfg.tie_break == "graspness" else _physics_tie_break(
+                T, R_label, pts_w[vis[p]], a, obj)
+            pooled.append((i, T, lab, vis, p, a, best[p, a], tie, obj))
         if not pooled:
             return GraspSet.empty()
         keys = np.concatenate([np.stack([c[6], c[7]], axis=1) for c in pooled])
         owner = np.concatenate([np.full(len(c[4]), k) for k, c in enumerate(pooled)])
         local = np.concatenate([np.arange(len(c[4])) for c in pooled])
-        order = np.lexsort((-keys[:, 1], -keys[:, 0]))  # score, then graspness, both descending
+        order = np.lexsort((-keys[:, 1], -keys[:, 0]))  # score, then the tie-break, both descending
 
         rows = []
         for start in range(0, len(order), _CHUNK):
@@ -226,26 +277,38 @@ class LabelReplayPolicy:
         if cfg.centre:
             world = centre_on_cloud(world, workspace_points(observation))
         if cfg.centre_on_mesh:
-            world = self._centred_on_meshes(world, poses, paths, scene_pts, model)
+            world = self._where_clear(world, self._centred_on_meshes(world, poses, paths), poses, paths, scene_pts, model)
+        if cfg.straight_down_deg > 0:
+            world = self._where_clear(world, straight_down(world, cfg.straight_down_deg), poses, paths, scene_pts, model)
         return world.transformed(np.linalg.inv(T_wc))
 
-    def _centred_on_meshes(self, world: GraspSet, poses: dict, paths: dict, scene_pts: np.ndarray,
-                           model: ExecutionModel | None) -> GraspSet:
-        """``world`` (world frame) with each grasp centred on its own object's true surface, width fitted,
-        where the centred grasp passes the same scene mask at its depth; elsewhere the grasp as it was."""
-        from grasp_bench.simgraspnet.labels import DEPTHS_M
-
+    def _centred_on_meshes(self, world: GraspSet, poses: dict, paths: dict) -> GraspSet:
+        """``world`` (world frame) with each grasp centred on its own object's true surface, width fitted."""
         arr = world.array.copy()
         ids = world.object_ids.astype(int)
         for i in np.unique(ids):
             rows = np.flatnonzero(ids == i)
             surface = transform_points(poses[int(i)], self._dense_surface(paths[int(i)]))
-            moved = centre_on_cloud(GraspSet(world.array[rows]), surface, pad_length_m=_SWEPT_LENGTH_M, fit_width=True)
-            coll = grasp_collision(moved.translations, moved.rotations, moved.widths, scene_pts, model,
+            arr[rows] = centre_on_cloud(GraspSet(world.array[rows]), surface, pad_length_m=_SWEPT_LENGTH_M,
+                                        fit_width=True).array
+        return GraspSet(arr)
+
+    def _where_clear(self, original: GraspSet, moved: GraspSet, poses: dict, paths: dict, scene_pts: np.ndarray,
+                     model: ExecutionModel | None) -> GraspSet:
+        """``moved`` where it passes the scene mask (and stability rules) at its depth, else ``original``:
+        a grasp moved after masking must not stand where the mask never looked (world frame)."""
+        from grasp_bench.simgraspnet.labels import DEPTHS_M
+
+        arr = original.array.copy()
+        ids = moved.object_ids.astype(int)
+        for i in np.unique(ids):
+            rows = np.flatnonzero(ids == i)
+            m = GraspSet(moved.array[rows])
+            coll = grasp_collision(m.translations, m.rotations, m.widths, scene_pts, model,
                                    obj=grasped_object(self._mesh(paths[int(i)]), poses[int(i)]))
-            column = np.abs(np.asarray(DEPTHS_M)[None, :] - moved.depths[:, None]).argmin(axis=1)
+            column = np.abs(np.asarray(DEPTHS_M)[None, :] - m.depths[:, None]).argmin(axis=1)
             ok = ~coll[np.arange(len(rows)), column]
-            arr[rows[ok]] = moved.array[ok]
+            arr[rows[ok]] = m.array[ok]
         return GraspSet(arr)
 
     def _dense_surface(self, mesh_path: str) -> np.ndarray:

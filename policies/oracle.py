@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 # Score weights: antipodality first; top-down approaches leave the fingers most room on a table;
 # clearance, grasping near the centre of mass (long objects do not pivot) and a narrow opening (less
 # travel before contact, more margin to the stroke) next.
-_W_ANTIPODAL, _W_VERTICAL, _W_CLEARANCE, _W_CENTRAL, _W_NARROW = 0.35, 0.25, 0.15, 0.15, 0.10
+W_ANTIPODAL, W_VERTICAL, W_CLEARANCE, W_CENTRAL, W_NARROW = 0.35, 0.25, 0.15, 0.15, 0.10
 _BATCH = 400  # candidates per collision-test batch
 
 
@@ -181,8 +181,8 @@ class OraclePolicy:
         half = np.array([m.half_length for m in meshes])[o]
         q_central = np.clip(1.0 - np.linalg.norm(mid - com, axis=1) / np.maximum(half, 1e-3), 0.0, 1.0)
         pre = (
-            _W_ANTIPODAL * q_anti[cand.pair] + _W_VERTICAL * cand.verticality + _W_CENTRAL * q_central
-            + _W_NARROW * (1.0 - cand.widths / cfg.max_width)
+            W_ANTIPODAL * q_anti[cand.pair] + W_VERTICAL * cand.verticality + W_CENTRAL * q_central
+            + W_NARROW * (1.0 - cand.widths / cfg.max_width)
         )
         order = np.argsort(-pre, kind="stable")[: cfg.max_checked]
         ids = np.array([m.index for m in meshes])[o[order]]
@@ -213,7 +213,7 @@ class OraclePolicy:
             world, cfg.approach_dist, finger_width_m=self.geometry.finger_width_m + 0.006, include_palm=False
         )
         arr = world.array.copy()
-        arr[:, 0] += _W_CLEARANCE / (1.0 + fat["fingers"] / 4.0)
+        arr[:, 0] += W_CLEARANCE / (1.0 + fat["fingers"] / 4.0)
         chosen = diverse_top_k(arr[:, 0], arr[:, 16], cfg.top_k)
         log.debug("oracle: %d objects, %d pairs, %d candidates, %d collision-free kept", len(meshes), len(p1), len(cand), len(world))
         grasps = GraspSet(arr[chosen])

@@ -92,3 +92,59 @@ def test_centring_on_the_mesh_moves_grasps_along_their_closing_axes_only(label_d
     across = plain.widths > 0.025
     assert across.any()
     assert np.all(centred.widths[across] > 0.0140) and np.all(centred.widths[across] < 0.7 * plain.widths[across])
+
+
+def test_physics_tie_break_orders_equal_scores_by_the_oracle_terms(label_dir):
+    """``tie_break=physics``: within one label score the grasps come in falling order of the oracle's
+    verticality and centrality terms (0.25 x downward approach + 0.15 x (1 - lever / half-length)), which
+    the targets' own order (graspness) does not follow."""
+    import trimesh
+
+    from grasp_bench.policies.oracle import W_CENTRAL, W_VERTICAL
+    from grasp_bench.simgraspnet.scenes import grasped_object
+
+    env = gym.make("ClutterClear-Pile-v0", pile_size=1, noise="ideal", privileged=True)
+    try:
+        obs, info = env.reset(seed=AA_BATTERY_SEED)
+    finally:
+        env.close()
+    (index, pose), = info["privileged"]["object_poses"].items()
+    obj = grasped_object(trimesh.load(info["privileged"]["object_meshes"][index], force="mesh", process=False),
+                         np.asarray(pose))
+
+    def terms(grasps):
+        world = grasps.transformed(np.asarray(obs["T_world_camera"]))
+        R, t = world.rotations, world.translations
+        lever = np.linalg.norm(np.cross(obj.com_world - t, R[:, :, 1]), axis=1)
+        return (W_VERTICAL * np.clip(-R[:, 2, 0], 0, 1)
+                + W_CENTRAL * np.clip(1 - lever / obj.half_length_m, 0, 1)), grasps.scores
+
+    for tie_break, ordered in (("physics", True), ("graspness", False)):
+        grasps, _ = _attempt(label_dir, AA_BATTERY_SEED, execute=False, tie_break=tie_break)
+        q, scores = terms(grasps)
+        top = scores == scores[0]
+        assert top.sum() >= 10
+        assert bool(np.all(np.diff(q[top]) <= 1e-6)) == ordered, tie_break
+    with pytest.raises(Exception, match="tie_break"):
+        make_policy("labels", {"tie_break": "random"})
+
+
+def test_straight_down_turns_only_near_vertical_approaches():
+    """``straight_down``: approaches within the limit come out exactly along world -z, the grasp point and
+    the others untouched, and every rotation stays a rotation."""
+    from scipy.spatial.transform import Rotation
+
+    from grasp_bench.grasp import GraspSet
+    from grasp_bench.policies.labels import straight_down
+
+    top_down = np.column_stack([[0, 0, -1.0], [0, 1.0, 0], [1.0, 0, 0]])  # approach -z, closing +y
+    tilts = [Rotation.from_euler("y", d, degrees=True).as_matrix() @ top_down for d in (0.0, 4.5, 12.0)]
+    g = GraspSet.from_components([0.9] * 3, [0.02] * 3, [0.01] * 3, np.stack(tilts), np.zeros((3, 3)) + 0.1)
+    out = straight_down(g, 6.0)
+    np.testing.assert_allclose(out.rotations[1][:, 0], [0, 0, -1], atol=1e-12)
+    np.testing.assert_array_equal(out.rotations[0], g.rotations[0])
+    np.testing.assert_array_equal(out.rotations[2], g.rotations[2])
+    np.testing.assert_array_equal(out.translations, g.translations)
+    for R in out.rotations:
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) > 0
