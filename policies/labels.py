@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from grasp_bench.errors import ConfigError
-from grasp_bench.grasp import ROTATION, GraspSet
+from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
 from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.privileged import object_poses_and_meshes
+from grasp_bench.policies.straight_down import straight_down
 from grasp_bench.simgraspnet.lattice import snap_centres, snap_rotations
 from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision, grasped_object
 
@@ -145,25 +146,6 @@ def _physics_tie_break(T_world_object: np.ndarray, R_label: np.ndarray, centres_
     lever = np.linalg.norm(np.cross(obj.com_world - centres_world, closing), axis=1)
     central = np.clip(1.0 - lever / max(obj.half_length_m, 1e-3), 0.0, 1.0)
     return W_VERTICAL * np.clip(-approach[:, 2], 0.0, 1.0) + W_CENTRAL * central
-
-
-def straight_down(grasps_world: GraspSet, max_deg: float) -> GraspSet:
-    """``grasps_world`` with every approach within ``max_deg`` (degrees) of world -z turned onto -z by the
-    smallest rotation (about approach x down), the grasp point kept; the others unchanged."""
-    arr = grasps_world.array.copy()
-    R = grasps_world.rotations
-    down = np.array([0.0, 0.0, -1.0])
-    approach = R[:, :, 0]
-    cos = np.clip(approach @ down, -1.0, 1.0)
-    turn = np.flatnonzero((cos >= np.cos(np.radians(max_deg))) & (cos < 1.0))
-    if turn.size:
-        from scipy.spatial.transform import Rotation
-
-        axis = np.cross(approach[turn], down)
-        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-        rot = Rotation.from_rotvec(axis * np.arccos(cos[turn])[:, None]).as_matrix()
-        arr[turn, ROTATION] = (rot @ R[turn]).reshape(len(turn), 9)
-    return GraspSet(arr)
 
 
 class LabelReplayPolicy:

@@ -135,7 +135,7 @@ def test_straight_down_turns_only_near_vertical_approaches():
     from scipy.spatial.transform import Rotation
 
     from grasp_bench.grasp import GraspSet
-    from grasp_bench.policies.labels import straight_down
+    from grasp_bench.policies.straight_down import straight_down
 
     top_down = np.column_stack([[0, 0, -1.0], [0, 1.0, 0], [1.0, 0, 0]])  # approach -z, closing +y
     tilts = [Rotation.from_euler("y", d, degrees=True).as_matrix() @ top_down for d in (0.0, 4.5, 12.0)]

@@ -472,6 +472,25 @@ def test_execution_masks_drop_exactly_the_grasps_the_label_masks_reject(models, 
     assert GSNetPolicy._execution_collision(hand, crop, scene).tolist() == [False, True]
 
 
+def test_straight_down_turns_the_near_vertical_decoded_grasps_only(models, scene):
+    """``straight_down_deg``: the same grasps in the same order, those within the limit of world -z turned
+    exactly onto it (point, width, depth and score kept), the rest unchanged."""
+    T = np.asarray(scene.T_world_camera)
+    plain = GSNetPolicy(GSNetConfig(seed=0), model=models["gsnet"]).plan(scene)
+    tilt = np.degrees(np.arccos(np.clip(-plain.transformed(T).rotations[:, 2, 0], -1, 1)))
+    limit = float(np.clip(np.median(tilt), 1.0, 89.0))  # an untrained head's views: turn about half of them
+    turned = GSNetPolicy(GSNetConfig(seed=0, straight_down_deg=limit), model=models["gsnet"]).plan(scene)
+    assert len(turned) == len(plain) > 0
+    np.testing.assert_allclose(turned.array[:, :4], plain.array[:, :4])
+    np.testing.assert_allclose(turned.translations, plain.translations, atol=1e-12)
+    down_plain = -plain.transformed(T).rotations[:, 2, 0]
+    down_turned = -turned.transformed(T).rotations[:, 2, 0]
+    near = down_plain >= np.cos(np.radians(limit))
+    assert 0 < near.sum() < len(plain)
+    np.testing.assert_allclose(down_turned[near], 1.0, atol=1e-9)
+    np.testing.assert_allclose(turned.rotations[~near], plain.rotations[~near], atol=1e-12)
+
+
 def test_mask_fallback_ranks_rejected_grasps_after_every_kept_one(models, scene, monkeypatch):
     """``mask_fallback`` returns every unfiltered grasp: those the masks keep, in their own order and with
     their own scores, ranked above all those the masks reject; alone it is a clear error. (The masks are

@@ -38,6 +38,7 @@ from grasp_bench.pointcloud import (
     workspace_points,
 )
 from grasp_bench.policies.centring import centre_on_cloud
+from grasp_bench.policies.straight_down import straight_down
 from grasp_bench.policies.neural.backbone import torch_threads, voxelize
 from grasp_bench.policies.neural.checkpoint import OFFICIAL_SOURCES, load_model
 
@@ -93,6 +94,10 @@ class NeuralConfig:
     """Move each grasp along its closing axis to the middle of the object points between its jaws
     (:func:`~grasp_bench.policies.centring.centre_on_cloud`; ours, not the papers'). Off by default: it
     lowered the label-replay ceiling on the delicate suite (docs/neural_collapse.md)."""
+    straight_down_deg: float = 0.0
+    """Turn decoded approaches within this angle (degrees) of straight down onto it, before the masks
+    (:func:`~grasp_bench.policies.straight_down.straight_down`; ours, not the papers'; 0: off). The view
+    templates have no view straight down, and a few degrees of tilt cost a flat key its grasp."""
     num_threads: int = 1
     """torch threads for the dense heads (the sparse backbone always runs on 1)."""
     seed: int | None = None
@@ -109,6 +114,7 @@ class NeuralConfig:
             "num_threads": self.num_threads >= 1,
             "mask_fallback": not self.mask_fallback or self.execution_masks,  # it ranks what the masks reject
             "ranking": self.ranking in RANKINGS,
+            "straight_down_deg": 0 <= self.straight_down_deg < 90,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -231,6 +237,9 @@ class _NeuralPolicy:
             if cfg.ranking == "graspness":
                 rows[:, SCORE] = pred.seed_graspness.double().numpy()  # decode keeps the seeds' order
             grasps = GraspSet(rows)
+        if cfg.straight_down_deg > 0 and len(grasps):
+            T = np.asarray(observation.T_world_camera, dtype=np.float64)
+            grasps = straight_down(grasps.transformed(T), cfg.straight_down_deg).transformed(np.linalg.inv(T))
         if cfg.collision_thresh >= 0:
             checker = GripperCollisionChecker(crop, voxel_size=cfg.collision_voxel_m, geometry=GRASPNET_GRIPPER)
             grasps = grasps[~checker.detect(grasps, cfg.approach_dist_m, cfg.collision_thresh)]
