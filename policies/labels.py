@@ -45,8 +45,9 @@ _CHUNK = 4096  # (point, view, angle) candidates per collision test
 _DENSE_SURFACE_M = 0.001  # spacing of the true-surface sample that ``centre_on_mesh`` centres on, metres
 # ``centre_on_mesh`` centres on every object point the fingers sweep on their way in, not only on those the
 # pads end on: the pre-grasp stand-off (ExecutorConfig.pregrasp_distance_m, 0.1 m) plus the finger's length
-# (robots/fr3/franka_hand.json, 47 mm). Centred on the pad band alone, the fitted jaws landed on the parts
-# of an object above the band: 16 collisions on approach in 25 episodes against 4 (docs/neural_collapse.md).
+# (robots/fr3/franka_hand.json, 47 mm), so that fitted jaws clear the object's parts above the pads. On the
+# delicate suite the two regions gave the same outcomes; the collisions that centring first caused came from
+# the moved hand never being masked, which ``_where_clear`` now does (results/delicate_grids/labels_draws/).
 _SWEPT_LENGTH_M = 0.1 + 0.047
 
 
@@ -89,9 +90,10 @@ class LabelReplayConfig:
     centre_on_mesh: bool = False
     """Privileged diagnostic: move each grasp along its closing axis to the middle of its own object's true
     surface between the jaws (a 1 mm sample of the mesh, neighbours left out, every point the fingers sweep
-    on the approach) and fit its width to that extent, as labels centred between their contacts would be. Not a label the networks learn:
-    it measures what the surface-point convention (one contact at the grasp centre) costs in our physics. A
-    centred grasp that fails the scene mask at its depth (the hand moved sideways) stays where it was."""
+    on the approach) and fit its width to that extent, as labels centred between their contacts would be.
+    Not a label the networks learn: it measures what the surface-point convention (one contact at the grasp
+    centre) costs in our physics. A centred grasp that fails the scene mask at its depth (the hand moved
+    sideways) stays where it was."""
     straight_down_deg: float = 0.0
     """Diagnostic: turn each grasp whose approach is within this angle of straight down (world -z) onto
     it, by the smallest rotation, where the turned grasp passes the scene mask (0: off). GraspNet's 300-view
@@ -259,9 +261,11 @@ class LabelReplayPolicy:
         if cfg.centre:
             world = centre_on_cloud(world, workspace_points(observation))
         if cfg.centre_on_mesh:
-            world = self._where_clear(world, self._centred_on_meshes(world, poses, paths), poses, paths, scene_pts, model)
+            centred = self._centred_on_meshes(world, poses, paths)
+            world = self._where_clear(world, centred, poses, paths, scene_pts, model)
         if cfg.straight_down_deg > 0:
-            world = self._where_clear(world, straight_down(world, cfg.straight_down_deg), poses, paths, scene_pts, model)
+            turned = straight_down(world, cfg.straight_down_deg)
+            world = self._where_clear(world, turned, poses, paths, scene_pts, model)
         return world.transformed(np.linalg.inv(T_wc))
 
     def _centred_on_meshes(self, world: GraspSet, poses: dict, paths: dict) -> GraspSet:
