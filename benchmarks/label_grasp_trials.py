@@ -98,7 +98,8 @@ def main() -> None:
             start()
             attempt = env.step(grasps[np.array([j])])[4]["attempt"]
             row = {
-                "scene": args.scene, "pile_size": args.pile_size, "seed": args.seed, "after": args.after, "object": args.object, "rank": int(j),
+                "scene": args.scene, "pile_size": args.pile_size, "seed": args.seed, "after": args.after,
+                "object": args.object, "rank": int(j),
                 "outcome": attempt["outcome"], "lifted": attempt.get("object_name"),
                 "score": round(float(grasps.scores[j]), 4), "width_m": round(float(grasps.widths[j]), 5),
                 "lever_m": round(float(np.linalg.norm(np.cross(obj.com_world - t, R[:, 1]))), 4),

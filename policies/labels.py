@@ -30,12 +30,13 @@ import numpy as np
 from grasp_bench.errors import ConfigError
 from grasp_bench.grasp import GraspSet
 from grasp_bench.observation import Observation
-from grasp_bench.pointcloud import depth_to_points, transform_points, workspace_points
+from grasp_bench.pointcloud import FRANKA_HAND, depth_to_points, transform_points, workspace_points
 from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.privileged import object_poses_and_meshes
 from grasp_bench.policies.straight_down import straight_down
+from grasp_bench.robot.config import ExecutorConfig
 from grasp_bench.simgraspnet.lattice import snap_centres, snap_rotations
-from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision, grasped_object
+from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision, grasp_collision_at_depth, grasped_object
 
 __all__ = ["LabelReplayConfig", "LabelReplayPolicy", "default_label_dir"]
 
@@ -44,11 +45,11 @@ log = logging.getLogger(__name__)
 _CHUNK = 4096  # (point, view, angle) candidates per collision test
 _DENSE_SURFACE_M = 0.001  # spacing of the true-surface sample that ``centre_on_mesh`` centres on, metres
 # ``centre_on_mesh`` centres on every object point the fingers sweep on their way in, not only on those the
-# pads end on: the pre-grasp stand-off (ExecutorConfig.pregrasp_distance_m, 0.1 m) plus the finger's length
-# (robots/fr3/franka_hand.json, 47 mm), so that fitted jaws clear the object's parts above the pads. On the
+# pads end on: the pre-grasp stand-off (ExecutorConfig.pregrasp_distance_m) plus the finger's length
+# (FRANKA_HAND, robots/fr3/franka_hand.json), so that fitted jaws clear the object's parts above the pads. On the
 # delicate suite the two regions gave the same outcomes; the collisions that centring first caused came from
 # the moved hand never being masked, which ``_where_clear`` now does (results/delicate_grids/labels_draws/).
-_SWEPT_LENGTH_M = 0.1 + 0.047
+_SWEPT_LENGTH_M = ExecutorConfig().pregrasp_distance_m + FRANKA_HAND.finger_length_m
 
 
 def default_label_dir() -> Path:
@@ -283,17 +284,13 @@ class LabelReplayPolicy:
                      model: ExecutionModel | None) -> GraspSet:
         """``moved`` where it passes the scene mask (and stability rules) at its depth, else ``original``:
         a grasp moved after masking must not stand where the mask never looked (world frame)."""
-        from grasp_bench.simgraspnet.labels import DEPTHS_M
-
         arr = original.array.copy()
         ids = moved.object_ids.astype(int)
         for i in np.unique(ids):
             rows = np.flatnonzero(ids == i)
             m = GraspSet(moved.array[rows])
-            coll = grasp_collision(m.translations, m.rotations, m.widths, scene_pts, model,
-                                   obj=grasped_object(self._mesh(paths[int(i)]), poses[int(i)]))
-            column = np.abs(np.asarray(DEPTHS_M)[None, :] - m.depths[:, None]).argmin(axis=1)
-            ok = ~coll[np.arange(len(rows)), column]
+            ok = ~grasp_collision_at_depth(m, scene_pts, model,
+                                           obj=grasped_object(self._mesh(paths[int(i)]), poses[int(i)]))
             arr[rows[ok]] = m.array[ok]
         return GraspSet(arr)
 

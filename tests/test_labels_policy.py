@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import grasp_bench  # noqa: F401  (registers the envs)
-from grasp_bench.errors import PolicyError
+from grasp_bench.errors import ConfigError, PolicyError
 from grasp_bench.observation import CameraIntrinsics, Observation
 from grasp_bench.policies.registry import make_policy
 
@@ -125,7 +125,7 @@ def test_physics_tie_break_orders_equal_scores_by_the_oracle_terms(label_dir):
         top = scores == scores[0]
         assert top.sum() >= 10
         assert bool(np.all(np.diff(q[top]) <= 1e-6)) == ordered, tie_break
-    with pytest.raises(Exception, match="tie_break"):
+    with pytest.raises(ConfigError, match="tie_break"):
         make_policy("labels", {"tie_break": "random"})
 
 
@@ -148,3 +148,29 @@ def test_straight_down_turns_only_near_vertical_approaches():
     for R in out.rotations:
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) > 0
+
+
+def test_a_grasp_moved_after_masking_is_kept_only_where_the_mask_passes_it(label_dir):
+    """``_where_clear`` (behind ``centre_on_mesh`` and ``straight_down_deg``): a moved grasp that the scene
+    mask rejects (here: pushed 3 cm into the table, past the executor's 2 cm shift) goes back to where it
+    was; one the mask passes (lifted 0.2 mm back along its approach) stays moved."""
+    from grasp_bench.grasp import GraspSet
+    from grasp_bench.pointcloud import transform_points
+    from grasp_bench.simgraspnet.scenes import ExecutionModel
+
+    env = gym.make("ClutterClear-Pile-v0", pile_size=1, noise="ideal", privileged=True)
+    try:
+        obs, info = env.reset(seed=AA_BATTERY_SEED)
+    finally:
+        env.close()
+    policy = make_policy("labels", {"label_dir": str(label_dir), "num_points": 48})
+    grasps = policy.plan(Observation.from_gym(obs, info["privileged"]))
+    world = grasps.transformed(np.asarray(obs["T_world_camera"]))[:10]
+    poses, paths = policy._ground_truth(info["privileged"])
+    scene_pts = np.concatenate([transform_points(poses[i], policy._surface_points(paths[i])) for i in sorted(poses)])
+    moved = world.array.copy()
+    moved[::2, 15] -= 0.03  # every other grasp's point 3 cm lower (TRANSLATION z)
+    moved[1::2, 13:16] -= 0.0002 * world.rotations[1::2, :, 0]  # the rest 0.2 mm back along the approach
+    out = policy._where_clear(world, GraspSet(moved), poses, paths, scene_pts, ExecutionModel())
+    np.testing.assert_array_equal(out.array[::2], world.array[::2])  # sunk: reverted
+    np.testing.assert_array_equal(out.array[1::2], moved[1::2])  # lifted: kept where it was moved

@@ -350,6 +350,19 @@ def grasp_collision(centers_world: np.ndarray, rotations_world: np.ndarray, widt
     return coll
 
 
+def grasp_collision_at_depth(grasps_world, scene_points_world: np.ndarray,
+                             model: ExecutionModel | None = ExecutionModel(),
+                             obj: GraspedObject | None = None) -> np.ndarray:
+    """N bool: :func:`grasp_collision` of a world-frame GraspSet, each grasp read at the label depth bin
+    nearest its own depth (the masks are binned on ``DEPTHS_M``)."""
+    from grasp_bench.simgraspnet.labels import DEPTHS_M
+
+    coll = grasp_collision(grasps_world.translations, grasps_world.rotations, grasps_world.widths,
+                           scene_points_world, model, obj=obj)
+    depth_bin = np.abs(np.asarray(DEPTHS_M)[None, :] - grasps_world.depths[:, None]).argmin(axis=1)
+    return coll[np.arange(len(depth_bin)), depth_bin]
+
+
 def scene_collision(labels: ObjectLabels, T_world_object: np.ndarray, scene_points_world: np.ndarray,
                     approach_dist_m: float = 0.05, clearance_m: float = 0.005,
                     model: ExecutionModel | None = ExecutionModel(),

@@ -263,16 +263,12 @@ class _NeuralPolicy:
     @staticmethod
     def _execution_collision(grasps: GraspSet, crop: np.ndarray, observation: Observation) -> np.ndarray:
         """N bool: the camera-frame ``grasps`` the label masks reject, each at its own depth's bin."""
-        from grasp_bench.simgraspnet.labels import DEPTHS_M
-        from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision
+        from grasp_bench.simgraspnet.scenes import grasp_collision_at_depth
 
         T = np.asarray(observation.T_world_camera, dtype=np.float64)
-        world = grasps.transformed(T)
         points = transform_points(T, crop)
         points = points[points[:, 2] > observation.workspace.z_min_m]  # the table is tested exactly
-        coll = grasp_collision(world.translations, world.rotations, world.widths, points, ExecutionModel())
-        depth_bin = np.abs(np.asarray(DEPTHS_M)[None, :] - world.depths[:, None]).argmin(axis=1)
-        return coll[np.arange(len(world)), depth_bin]
+        return grasp_collision_at_depth(grasps.transformed(T), points)
 
 
 class GSNetPolicy(_NeuralPolicy):
