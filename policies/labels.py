@@ -34,7 +34,6 @@ from grasp_bench.pointcloud import FRANKA_HAND, depth_to_points, transform_point
 from grasp_bench.policies.centring import centre_on_cloud
 from grasp_bench.policies.privileged import object_poses_and_meshes
 from grasp_bench.policies.straight_down import straight_down
-from grasp_bench.robot.config import ExecutorConfig
 from grasp_bench.simgraspnet.lattice import snap_centres, snap_rotations
 from grasp_bench.simgraspnet.scenes import ExecutionModel, grasp_collision, grasp_collision_at_depth, grasped_object
 
@@ -45,11 +44,12 @@ log = logging.getLogger(__name__)
 _CHUNK = 4096  # (point, view, angle) candidates per collision test
 _DENSE_SURFACE_M = 0.001  # spacing of the true-surface sample that ``centre_on_mesh`` centres on, metres
 # ``centre_on_mesh`` centres on every object point the fingers sweep on their way in, not only on those the
-# pads end on: the pre-grasp stand-off (ExecutorConfig.pregrasp_distance_m) plus the finger's length
-# (FRANKA_HAND, robots/fr3/franka_hand.json), so that fitted jaws clear the object's parts above the pads. On the
+# pads end on: the pre-grasp stand-off (ExecutorConfig.pregrasp_distance_m's default, 0.1 m, written out: a
+# policy may not import grasp_bench.robot, DESIGN.md's walls) plus the finger's length (FRANKA_HAND,
+# robots/fr3/franka_hand.json), so that fitted jaws clear the object's parts above the pads. On the
 # delicate suite the two regions gave the same outcomes; the collisions that centring first caused came from
 # the moved hand never being masked, which ``_where_clear`` now does (results/delicate_grids/labels_draws/).
-_SWEPT_LENGTH_M = ExecutorConfig().pregrasp_distance_m + FRANKA_HAND.finger_length_m
+_SWEPT_LENGTH_M = 0.1 + FRANKA_HAND.finger_length_m
 
 
 def default_label_dir() -> Path:
